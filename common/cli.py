@@ -1,0 +1,50 @@
+"""`gmpcc` command line: one sub-command per module in `common.commands`.
+
+Each command module defines `add_arguments(parser)` and `run(args) -> int` (the exit code);
+modules are imported only when their command runs, so `gmpcc echo` does not load CasADi.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = {
+    "demo": ("common.commands.demo", "run the whole planner as four processes on one scenario"),
+    "launch": ("common.commands.launch", "start the services a placement puts on this host"),
+    "service": ("common.commands.service", "run one service in this process"),
+    "router": ("common.commands.router", "run a Zenoh router (a Python session in router mode)"),
+    "inject": ("common.commands.inject", "simulate a scenario's pedestrians, publish detections"),
+    "monitor": ("common.commands.monitor", "live table of every service's health and timing"),
+    "echo": ("common.commands.echo", "decode and print the messages on a key"),
+    "hz": ("common.commands.hz", "print the message rate on a key"),
+    "bench": ("common.commands.bench", "benchmarks: lockstep runs (default), transport, solver"),
+    "plot": ("common.commands.plot", "draw recorded runs and the guidance state-time view"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gmpcc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    wanted = sys.argv[1] if len(sys.argv) > 1 else None
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == wanted:  # only the command that runs is imported
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:])
+    if not args.command:
+        parser.print_help()
+        return 2
+    module = importlib.import_module(COMMANDS[args.command][0])
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""Plane geometry shared by the planners: a polyline path parameterised by arc length."""
+from __future__ import annotations
+
+import numpy as np
+
+
+class Polyline:
+    """A piecewise-linear path through waypoints (w, 2), parameterised by arc length s [m]."""
+
+    def __init__(self, waypoints_m: np.ndarray):
+        pts = np.asarray(waypoints_m, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+            raise ValueError("a path needs at least two 2-D waypoints")
+        seg = np.diff(pts, axis=0)
+        seg_len = np.linalg.norm(seg, axis=1)
+        keep = np.concatenate([[True], seg_len > 1e-9])
+        pts = pts[keep]
+        if pts.shape[0] < 2:
+            raise ValueError("a path needs two distinct waypoints")
+        self.points_m = pts
+        seg = np.diff(pts, axis=0)
+        self._seg_len = np.linalg.norm(seg, axis=1)
+        self._tangents = seg / self._seg_len[:, None]
+        self.s_m = np.concatenate([[0.0], np.cumsum(self._seg_len)])
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s_m[-1])
+
+    def _segment(self, s_m: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self.s_m, s_m, side="right") - 1, 0, len(self._seg_len) - 1)
+
+    def point(self, s_m) -> np.ndarray:
+        """Position at arc length s (extrapolated along the end segments beyond the ends)."""
+        s = np.asarray(s_m, dtype=float)
+        i = self._segment(s)
+        return self.points_m[i] + self._tangents[i] * (s - self.s_m[i])[..., None]
+
+    def tangent(self, s_m) -> np.ndarray:
+        """Unit tangent at arc length s."""
+        return self._tangents[self._segment(np.asarray(s_m, dtype=float))]
+
+    def project(self, p_m: np.ndarray) -> float:
+        """Arc length of the point of the path nearest to p (the end segments extended)."""
+        p = np.asarray(p_m, dtype=float)
+        rel = p[None, :] - self.points_m[:-1]
+        t = np.einsum("ij,ij->i", rel, self._tangents)
+        t_clipped = t.copy()
+        t_clipped[1:] = np.maximum(t_clipped[1:], 0.0)
+        t_clipped[:-1] = np.minimum(t_clipped[:-1], self._seg_len[:-1])
+        d = np.linalg.norm(rel - self._tangents * t_clipped[:, None], axis=1)
+        i = int(np.argmin(d))
+        return float(self.s_m[i] + t_clipped[i])
+
+    def past_end(self, p_m: np.ndarray) -> bool:
+        """True once p lies beyond the path's end (across the normal through the last point):
+        the success condition of EXPERIMENTS.md (x > 25 on the straight road)."""
+        return float(np.dot(np.asarray(p_m, float) - self.points_m[-1], self._tangents[-1])) > 0.0

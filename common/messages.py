@@ -1,0 +1,231 @@
+"""Every message gmpcc services exchange, as frozen dataclasses.
+
+Conventions (see docs/protocol.md for the wire format and the keys):
+- all times are seconds (`*_s`), all stamps are seconds on the publishing clock (wall time
+  `time.time()` in services, simulated time in the lockstep simulation);
+- positions are metres in the world frame (x forward along the road, y left), angles radians;
+- numeric arrays are numpy arrays with a fixed dtype and a shape whose named dimensions must agree
+  across the fields of one message (for example `n` pedestrians in `ids` and `positions_m`).
+
+Array fields are declared with :func:`array_field`; the codec (`common.codec`) reads that metadata
+to validate dtype, shape, size limits and finiteness when decoding.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# Upper bounds on named dimensions: anything larger is refused by the decoder as absurd.
+DIM_LIMITS = {
+    "n": 256,        # pedestrians / tracks
+    "k": 2001,       # time steps of a prediction or trajectory
+    "k1": 2000,      # input steps of a plan (one fewer than its states)
+    "m": 64,         # guidance trajectories
+    "w": 10_000,     # waypoints of a reference path
+    "nx": 16,        # state dimension of a plan
+    "nu": 8,         # input dimension of a plan
+}
+
+MESSAGE_TYPES: dict[str, type] = {}
+
+
+def message(tag: str, version: int = 1):
+    """Register a dataclass as a wire message with a type tag and a schema version."""
+
+    def wrap(cls):
+        cls = dataclass(frozen=True, eq=False)(cls)
+        cls.TYPE_TAG = tag
+        cls.SCHEMA_VERSION = version
+        if tag in MESSAGE_TYPES:
+            raise ValueError(f"duplicate message tag {tag!r}")
+        MESSAGE_TYPES[tag] = cls
+        return cls
+
+    return wrap
+
+
+def array_field(dtype: str, shape: tuple, *, finite: bool = True, default: Any = None):
+    """A numpy-array field: `dtype` as numpy spells it ('f8', 'i8'), `shape` of ints and names.
+
+    Named dimensions ('n', 'k', ...) must agree across the message and stay within DIM_LIMITS.
+    """
+    meta = {"array": True, "dtype": np.dtype(dtype), "shape": tuple(shape), "finite": finite}
+    if default is None:
+        return field(metadata=meta)
+    return field(default_factory=default, metadata=meta)
+
+
+@message("peds.detections")
+class PedestrianDetections:
+    """Pedestrian positions measured at one instant.
+
+    `ids` are the detector's track ids (>= 0) or -1 where the detector gives none; the predictor
+    associates by id where given, else by gated nearest neighbour.
+    """
+
+    stamp_s: float
+    ids: np.ndarray = array_field("i8", ("n",))
+    positions_m: np.ndarray = array_field("f8", ("n", 2))
+    frame: str = "world"
+
+
+@message("peds.predictions")
+class PedestrianPredictions:
+    """Constant-velocity predictions of every tracked pedestrian.
+
+    Step j of `positions_m` (and of `covariances_m2`) is the position at `stamp_s + j * dt_s`;
+    step 0 is the filtered position now.
+    """
+
+    stamp_s: float
+    dt_s: float
+    radius_m: float
+    ids: np.ndarray = array_field("i8", ("n",))
+    positions_m: np.ndarray = array_field("f8", ("n", "k", 2))
+    velocities_mps: np.ndarray = array_field("f8", ("n", 2))
+    covariances_m2: np.ndarray = array_field("f8", ("n", "k", 2, 2))
+
+    @property
+    def count(self) -> int:
+        return int(self.ids.shape[0])
+
+    def positions_at(self, times_s: np.ndarray) -> np.ndarray:
+        """Positions (n, len(times_s), 2) at absolute times, by linear interpolation in the
+        prediction steps and constant-velocity extrapolation past its last step."""
+        times_s = np.asarray(times_s, dtype=float)
+        if self.count == 0:
+            return np.zeros((0, times_s.size, 2))
+        rel = (times_s - self.stamp_s) / self.dt_s
+        last = self.positions_m.shape[1] - 1
+        j0 = np.clip(np.floor(rel).astype(int), 0, max(last - 1, 0))
+        frac = rel - j0
+        if last == 0:
+            return self.positions_m[:, :1, :] + self.velocities_mps[:, None, :] * (
+                (times_s - self.stamp_s)[None, :, None])
+        p0 = self.positions_m[:, j0, :]
+        p1 = self.positions_m[:, j0 + 1, :]
+        out = p0 + (p1 - p0) * frac[None, :, None]
+        # beyond the horizon (or before the stamp): extrapolate with the velocity
+        beyond = rel > last
+        if np.any(beyond):
+            dt_beyond = (times_s[beyond] - (self.stamp_s + last * self.dt_s))
+            out[:, beyond, :] = (self.positions_m[:, last:last + 1, :]
+                                 + self.velocities_mps[:, None, :] * dt_beyond[None, :, None])
+        before = rel < 0
+        if np.any(before):
+            dt_before = times_s[before] - self.stamp_s
+            out[:, before, :] = (self.positions_m[:, :1, :]
+                                 + self.velocities_mps[:, None, :] * dt_before[None, :, None])
+        return out
+
+
+@message("robot.state")
+class RobotState:
+    """The robot's state as the robot bridge measures (or simulates) it.
+
+    `applied_accel_mps2` / `applied_omega_radps` are the inputs actually applied after clipping;
+    `watchdog_braking` is true while the bridge is stopping the robot because commands stopped.
+    """
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    v_mps: float
+    omega_radps: float = 0.0
+    applied_accel_mps2: float = 0.0
+    applied_omega_radps: float = 0.0
+    watchdog_braking: bool = False
+    cmd_rejected: int = 0
+
+
+@message("robot.cmd")
+class VelocityCommand:
+    """A command for the robot: the first step of the MPCC plan.
+
+    A second-order (simulated) robot applies `accel_mps2` and `omega_radps`; a velocity-controlled
+    driver tracks `v_mps` and `omega_radps`. `status` says where it came from ('ok', 'braking',
+    'fallback-reference', ...), `valid_for_s` how long the sender stands behind it.
+    """
+
+    stamp_s: float
+    v_mps: float
+    omega_radps: float
+    accel_mps2: float
+    valid_for_s: float = 0.25
+    seq: int = 0
+    status: str = "ok"
+
+
+@message("path.reference")
+class ReferencePath:
+    """The high-level reference path: waypoints (w, 2), road width and preferred speed."""
+
+    stamp_s: float
+    road_width_m: float
+    v_ref_mps: float
+    waypoints_m: np.ndarray = array_field("f8", ("w", 2))
+
+
+@message("guidance.trajectories")
+class GuidanceTrajectories:
+    """Every candidate guidance trajectory of one guidance iteration.
+
+    Trajectory i is sampled at `stamp_s + j * dt_s` in `positions_m[i, j]` and
+    `velocities_mps[i, j]`; `ids` are the propagated trajectory IDs (the paper's beta),
+    `costs` the selection cost J_select, `selected` the index of the selected one or -1.
+    """
+
+    stamp_s: float
+    dt_s: float
+    selected: int
+    ids: np.ndarray = array_field("i8", ("m",))
+    costs: np.ndarray = array_field("f8", ("m",))
+    positions_m: np.ndarray = array_field("f8", ("m", "k", 2))
+    velocities_mps: np.ndarray = array_field("f8", ("m", "k", 2))
+
+    @property
+    def count(self) -> int:
+        return int(self.ids.shape[0])
+
+
+@message("mpcc.plan")
+class MpccPlan:
+    """The MPCC's plan: states (k, nx) = [x, y, heading, v, s] and inputs (k-1, nu) = [a, omega]
+    at `stamp_s + j * dt_s`. `method` is 'guidance' or 'lmpcc'; `status` the solver outcome."""
+
+    stamp_s: float
+    dt_s: float
+    method: str
+    status: str
+    states: np.ndarray = array_field("f8", ("k", "nx"))
+    inputs: np.ndarray = array_field("f8", ("k1", "nu"))
+    guidance_id: int = -1
+    solve_ms: float = 0.0
+
+
+@message("diag")
+class ServiceDiagnostics:
+    """Timing and health of one service over the last window (about 1 s).
+
+    `inputs` maps an input name to {"age_s": float (or -1 if none yet), "received": int,
+    "rejected": int, "last_error": str}; `extra` holds service-specific figures (numbers or text).
+    """
+
+    stamp_s: float
+    service: str
+    host: str
+    pid: int
+    target_hz: float
+    rate_hz: float
+    ticks: int
+    overruns: int
+    compute_ms_mean: float
+    compute_ms_p50: float
+    compute_ms_p95: float
+    compute_ms_max: float
+    rejected: int
+    inputs: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
