@@ -186,3 +186,30 @@ class WorldConfig:
     v_ref_mps: float = bounded(2.0, 0.0, 20.0)              # preferred velocity
     control_dt_s: float = bounded(0.05, 0.001, 1.0)         # h
     road_width_m: float = bounded(6.0, 0.1, 100.0)
+
+
+def load_layered(cls: type, path: str | Path | None, overrides: dict | None = None) -> Any:
+    """Load `cls` from a YAML file (None: no file) with `overrides` (top-level fields) on top.
+
+    Overrides go through the same validation as the file, so a bad override is a ConfigError
+    naming the field; an override whose value is None is ignored (an option not given).
+    """
+    data: dict = {}
+    source = ""
+    if path is not None:
+        source = str(path)
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ConfigError("", f"cannot read: {exc.strerror}", source) from None
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError("", f"not valid YAML: {exc}", source) from None
+        if not isinstance(data, dict):
+            raise ConfigError("", "expected a mapping at the top", source)
+    data = {**data, **{k: v for k, v in (overrides or {}).items() if v is not None}}
+    try:
+        return load(cls, data)
+    except ConfigError as exc:
+        raise ConfigError(exc.path, exc.reason, source) from None
