@@ -1,0 +1,153 @@
+"""The robot bridge service: drives the robot with the newest valid command, publishes its state,
+stops it on its own when commands stop, and publishes the mission's reference path.
+
+Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
+1. the driver integrates the input applied since the previous tick up to t (zero-order hold);
+2. a new command on robot/cmd is checked: valid_for_s must be > 0 and, with `check_stamps`,
+   stamp_s + valid_for_s + stamp_tolerance_s >= t (else it is counted as rejected / expired and
+   ignored; commands the codec refused never get here and are counted by the runner);
+3. the newest accepted command, received at t_rx, drives the robot while
+   t <= t_rx + min(cmd_timeout_s, valid_for_s) (and its stamp has not expired); its (a, omega) is
+   clipped by the driver (a in [-2, 2] m/s^2, or down to brake_accel_mps2 for a command whose
+   status is in `braking_statuses`; omega in [-1, 1] rad/s);
+4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2), omega = 0 until v = 0, then
+   holds (a = 0, omega = 0). From speed v the robot is at rest within
+   cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one tick period;
+5. robot/state is published with the applied input, the watchdog flag and the rejected count;
+   path/reference every path_period_s.
+
+Before the first command the robot is held at rest and `watchdog_braking` is true: the bridge,
+not a planner, is in charge.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from common import keys
+from common.config import WorldConfig
+from common.messages import ReferencePath, RobotState, VelocityCommand
+from common.runtime.node import LATEST, Input, Node, Output, TickContext
+from common.sim.scenarios import load_scenario
+from services.robot_bridge.config import RobotBridgeConfig, load_config
+from services.robot_bridge.driver import Driver, SimDriver
+
+DEFAULT_PATH_M = ((0.0, 0.0), (25.0, 0.0))   # EXPERIMENTS.md: the straight road
+
+
+class RobotBridgeNode(Node):
+    name = "robot_bridge"
+    inputs = (Input("cmd", keys.ROBOT_CMD, VelocityCommand, LATEST),)
+    outputs = (Output("state", keys.ROBOT_STATE, RobotState),
+               Output("path", keys.PATH_REFERENCE, ReferencePath))
+
+    def __init__(self, config: RobotBridgeConfig, world: WorldConfig, driver: Driver | None = None):
+        self.config = config
+        self.world = world
+        self.rate_hz = config.rate_hz
+        self.driver = driver if driver is not None else SimDriver(
+            world.robot, config.start_x_m, config.start_y_m, config.start_heading_rad,
+            config.start_v_mps, max_substep_s=config.max_substep_s)
+        self.path = self._reference_path(config, world)
+        self._last_path_s: float | None = None
+        self._seen_cmd: VelocityCommand | None = None   # newest command looked at (identity)
+        self._active: VelocityCommand | None = None      # newest accepted command
+        self._active_deadline_s = -np.inf
+        self.braking = True
+        # counters (diagnostics)
+        self.cmd_received = 0
+        self.cmd_invalid = 0        # refused by the node (valid_for_s <= 0)
+        self.cmd_expired = 0        # already expired by its stamp on arrival
+        self.cmd_rejected_codec = 0  # refused by the runner's decoder (bad payloads)
+        self.watchdog_activations = 0
+
+    @staticmethod
+    def _reference_path(config: RobotBridgeConfig, world: WorldConfig) -> ReferencePath:
+        scenario = load_scenario(config.scenario) if config.scenario else None
+        if config.reference_path is not None:
+            waypoints = config.reference_path
+        elif scenario is not None:
+            waypoints = scenario.reference_path
+        else:
+            waypoints = DEFAULT_PATH_M
+        if config.road_width_m is not None:
+            width = config.road_width_m
+        else:
+            width = scenario.road_width_m if scenario is not None else world.road_width_m
+        v_ref = config.v_ref_mps if config.v_ref_mps is not None else world.v_ref_mps
+        return ReferencePath(stamp_s=0.0, road_width_m=float(width), v_ref_mps=float(v_ref),
+                             waypoints_m=np.asarray(waypoints, dtype=float).reshape(-1, 2))
+
+    @property
+    def cmd_rejected(self) -> int:
+        return self.cmd_invalid + self.cmd_expired + self.cmd_rejected_codec
+
+    def _stamp_deadline_s(self, cmd: VelocityCommand) -> float:
+        if not self.config.check_stamps:
+            return np.inf
+        return cmd.stamp_s + cmd.valid_for_s + self.config.stamp_tolerance_s
+
+    def tick(self, ctx: TickContext) -> None:
+        now_s = ctx.now_s
+        cfg = self.config
+        self.driver.update(now_s)
+
+        # the runner counts payloads its decoder refused; a runner without that count gives 0
+        rejected = getattr(ctx, "rejected", None)
+        if rejected is not None:
+            self.cmd_rejected_codec = int(rejected("cmd"))
+
+        cmd = ctx.latest("cmd")
+        if cmd is not None and cmd is not self._seen_cmd:
+            self._seen_cmd = cmd
+            self.cmd_received += 1
+            received_s = ctx.received_s("cmd")
+            received_s = now_s if received_s is None else min(received_s, now_s)
+            if not cmd.valid_for_s > 0:
+                self.cmd_invalid += 1
+            elif self._stamp_deadline_s(cmd) < now_s:
+                self.cmd_expired += 1
+            else:
+                self._active = cmd
+                self._active_deadline_s = min(received_s + min(cfg.cmd_timeout_s, cmd.valid_for_s),
+                                              self._stamp_deadline_s(cmd))
+
+        active = self._active if now_s <= self._active_deadline_s else None
+        if active is not None:
+            self.braking = False
+            self.driver.send(active.accel_mps2, active.omega_radps, active.v_mps,
+                             emergency=active.status in cfg.braking_statuses)
+        else:
+            if not self.braking:
+                self.watchdog_activations += 1
+            self.braking = True
+            self._active = None
+            if self.driver.v_mps > self.world.robot.v_min_mps:
+                self.driver.send(self.world.robot.brake_accel_mps2, 0.0, 0.0, emergency=True)
+            else:
+                self.driver.send(0.0, 0.0, 0.0)   # at rest: hold, do not push into the v bound
+
+        state = self.driver.read(now_s)
+        ctx.publish("state", dataclasses.replace(state, watchdog_braking=self.braking,
+                                                 cmd_rejected=self.cmd_rejected))
+        if self._last_path_s is None or now_s - self._last_path_s >= cfg.path_period_s - 1e-9:
+            self._last_path_s = now_s
+            ctx.publish("path", dataclasses.replace(self.path, stamp_s=now_s))
+
+    def diagnostics_extra(self) -> dict:
+        return {"cmd_received": self.cmd_received, "cmd_rejected": self.cmd_rejected,
+                "cmd_rejected_codec": self.cmd_rejected_codec, "cmd_invalid": self.cmd_invalid,
+                "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
+                "watchdog_activations": self.watchdog_activations,
+                "v_mps": round(float(self.driver.v_mps), 4)}
+
+    def close(self) -> None:
+        self.driver.close()
+
+
+def build_node(config_path: str | None = None, world: WorldConfig | None = None,
+               **overrides) -> RobotBridgeNode:
+    """The robot bridge from its config file (default: the package's config.yaml) with
+    `overrides` of top-level fields, e.g. reference_path=scenario.reference_path."""
+    return RobotBridgeNode(load_config(config_path, **overrides), world or WorldConfig())
