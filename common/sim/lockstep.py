@@ -1,0 +1,289 @@
+"""The lockstep simulation: the service nodes on one in-process `Bus`, advanced in simulated time.
+
+One run of a scenario with a method and a seed:
+
+- every node (robot bridge, predictor, planners) is the same `Node` the service runs, built by its
+  `build_node`, wrapped in a `BusContext` and ticked whenever it is due at its own `rate_hz`;
+- the robot bridge publishes the reference path (the scenario's, given to it as an override);
+  the simulation publishes the pedestrians' detections
+  (`PedestrianSet.detect`) on `peds/detections` at `detection_rate_hz` (20 Hz), or with
+  `oracle_predictions` the true constant-velocity futures on `peds/predictions` instead;
+- the base step is the greatest common divisor of every period, at most `max_step_s` (0.05 s);
+  at every base step the true robot state (read from the bridge's simulated robot) is checked
+  against the true pedestrians: a centre distance below robot radius + pedestrian radius is a
+  collision (the run goes on, as the paper counts runs with collisions);
+- the run succeeds at the first step at which the robot is past the end of the reference path and
+  times out at the scenario's time limit.
+
+Order inside one step at time t: the robot bridge integrates the robot up to t and publishes its
+state; the simulation checks collisions and success at t and publishes detections; then the
+predictor, the guidance planner and the MPCC (or another controller) tick in that order, so a
+command computed at t from the state at t is applied from t on, the synchronous loop of the paper's
+simulation. Wall time of each planner tick is recorded as that component's compute time.
+
+Everything but the compute times is a function of (scenario, method, seed, configuration).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from common import keys
+from common.config import WorldConfig, bounded
+from common.geometry import Polyline
+from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
+                             PedestrianPredictions, ReferencePath, RobotState)
+from common.runtime.node import Bus, BusContext, Node
+from common.sim.methods import Planners, build_service_node
+from common.sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
+from common.sim.scenarios import Scenario
+
+# Nodes whose tick time is not a planner's compute time (the bridge only integrates the robot).
+_NOT_TIMED = ("robot_bridge",)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Options of a lockstep run (not of the world: that is `WorldConfig`)."""
+
+    oracle_predictions: bool = False        # true constant-velocity futures instead of the Kalman predictor
+    through_codec: bool = False             # encode and decode every message on the bus
+    detection_rate_hz: float = bounded(20.0, 0.1, 1000.0)
+    oracle_rate_hz: float = bounded(20.0, 0.1, 1000.0)
+    oracle_dt_s: float = bounded(0.05, 0.001, 1.0)     # step of oracle predictions
+    oracle_steps: int = bounded(120, 1, 2000)          # 6 s: the guidance horizon (N_PRM, Table I)
+    max_step_s: float = bounded(0.05, 0.001, 0.05)     # EXPERIMENTS.md: simulation step <= 0.05 s
+    record_stride: int = bounded(0, 0, 10_000)         # keep every N-th plan/guidance message (0: none)
+
+
+@dataclass
+class RunResult:
+    """One run: its compact record, compute samples, and the trajectories to plot it.
+
+    `times_s` (T,), `robot_states` (T, 5) = [x_m, y_m, heading_rad, v_mps, omega_rad/s] and
+    `ped_positions_m` (T, n, 2) are sampled at every base step; `plans` holds (stamp_s,
+    states (k, nx)) of the MPCC plans and `guidance` (stamp_s, GuidanceTrajectories) at
+    `record_stride`.
+    """
+
+    scenario: str
+    method: str
+    seed: int
+    record: RunRecord
+    compute_ms: dict
+    step_s: float
+    times_s: np.ndarray
+    robot_states: np.ndarray
+    ped_positions_m: np.ndarray
+    waypoints_m: np.ndarray
+    road_width_m: float
+    robot_radius_m: float
+    ped_radius_m: float
+    plans: list = field(default_factory=list)
+    guidance: list = field(default_factory=list)
+
+
+def node_config(node: Node) -> dict | None:
+    """A node's configuration as a dict (its `config` dataclass), for the record of a bench."""
+    cfg = getattr(node, "config", None)
+    if cfg is not None and dataclasses.is_dataclass(cfg):
+        return dataclasses.asdict(cfg)
+    return None
+
+
+def base_step_s(rates_hz: list[float], max_step_s: float) -> float:
+    """The largest step [s] that divides every period 1/rate and is at most max_step_s.
+
+    Periods are taken as fractions with denominators up to 10^6 (exact for rates like 20, 50,
+    15 Hz); e.g. rates 20 and 50 Hz give 0.01 s, 10 Hz alone with max 0.05 gives 0.05 s.
+    """
+    periods = [Fraction(1, 1) / Fraction(r).limit_denominator(1_000_000) for r in rates_hz]
+    periods = [p.limit_denominator(1_000_000) for p in periods]
+    g = periods[0]
+    for p in periods[1:]:
+        g = Fraction(math.gcd(g.numerator * p.denominator, p.numerator * g.denominator),
+                     g.denominator * p.denominator)
+    cap = Fraction(max_step_s).limit_denominator(1_000_000)
+    if g > cap:
+        g = g / math.ceil(g / cap)
+    return float(g)
+
+
+class LockstepSim:
+    """A scenario, a method and its nodes; `run(seed)` executes one run (nodes reset first)."""
+
+    def __init__(self, scenario: Scenario, method: str, world: WorldConfig | None = None,
+                 options: SimOptions | None = None, config_paths: dict | None = None,
+                 planners: Planners | None = None):
+        self.scenario = scenario
+        self.method = method
+        self.options = options or SimOptions()
+        self.config_paths = dict(config_paths or {})
+        base = world or WorldConfig()
+        # the scenario's road is the world's road in this run
+        self.world = dataclasses.replace(base, road_width_m=scenario.road_width_m)
+        self.planners = planners or Planners(method, self.world, self.config_paths)
+        self.path = Polyline(scenario.waypoints_m)
+        self.contexts: dict[str, BusContext] = {}
+        self._run_nodes: list[Node] = []
+
+    def _bridge_and_predictor(self) -> list[Node]:
+        """A fresh robot bridge (robot at the path's start, heading along it, at rest;
+        EXPERIMENTS.md: (0, 0), heading 0) and a fresh predictor, unless the oracle predicts."""
+        p0 = self.path.points_m[0]
+        tangent = self.path.tangent(0.0)
+        bridge = build_service_node(
+            "robot_bridge", self.config_paths.get("robot_bridge"), self.world,
+            reference_path=[tuple(map(float, p)) for p in self.scenario.waypoints_m],
+            road_width_m=float(self.scenario.road_width_m), v_ref_mps=float(self.world.v_ref_mps),
+            start_x_m=float(p0[0]), start_y_m=float(p0[1]),
+            start_heading_rad=float(np.arctan2(tangent[1], tangent[0])), start_v_mps=0.0)
+        nodes = [bridge]
+        if not self.options.oracle_predictions:
+            nodes.append(build_service_node("predictor", self.config_paths.get("predictor"),
+                                            self.world))
+        return nodes
+
+    @property
+    def nodes(self) -> dict[str, Node]:
+        """The nodes of the current (or last) run by name."""
+        return {n.name: n for n in (self._run_nodes or self.planners.nodes)}
+
+    def close(self) -> None:
+        for n in self._run_nodes[:2]:
+            if n not in self.planners.nodes:
+                n.close()
+        self.planners.close()
+
+    def run(self, seed: int, stop_at_s: float | None = None) -> RunResult:
+        """One run with seed `seed`; `stop_at_s` ends it early (for plots of one instant)."""
+        opt, world = self.options, self.world
+        self.planners.reset(seed)
+        peds = self.scenario.instantiate(seed)
+        bus = Bus(through_codec=opt.through_codec)
+        for n in self._run_nodes:
+            if n not in self.planners.nodes:
+                n.close()
+        nodes = self._bridge_and_predictor() + list(self.planners.nodes)
+        self._run_nodes = nodes
+        self.contexts = {n.name: BusContext(n, bus) for n in nodes}
+        robot = _sim_robot(nodes[0])
+
+        rates = [n.rate_hz for n in nodes]
+        rates.append(opt.oracle_rate_hz if opt.oracle_predictions else opt.detection_rate_hz)
+        step = base_step_s(rates, opt.max_step_s)
+        every = {n.name: max(1, round(1.0 / (n.rate_hz * step))) for n in nodes}
+        sense_every = max(1, round(1.0 / ((opt.oracle_rate_hz if opt.oracle_predictions
+                                           else opt.detection_rate_hz) * step)))
+        last_step = int(math.floor(self.scenario.time_limit_s / step + 1e-9))
+        if stop_at_s is not None:
+            last_step = min(last_step, int(math.floor(stop_at_s / step + 1e-9)))
+
+        plans, guidance = [], []
+        if opt.record_stride > 0:
+            counter = {"plan": 0, "guidance": 0}
+
+            def keep(kind, store):
+                def cb(msg):
+                    if counter[kind] % opt.record_stride == 0:
+                        store.append((float(msg.stamp_s), msg))
+                    counter[kind] += 1
+                return cb
+            bus.subscribe(keys.MPCC_PLAN, keep("plan", plans))
+            bus.subscribe(keys.GUIDANCE_TRAJECTORIES, keep("guidance", guidance))
+
+        order = [n.name for n in nodes]    # bridge, predictor, guidance, mpcc / controller
+        compute: dict[str, list] = {name: [] for name in order if name not in _NOT_TIMED}
+        r_robot, r_ped = world.robot.radius_m, world.pedestrian_radius_m
+        n_ped = peds.count
+        ids = np.arange(n_ped, dtype=np.int64)
+        times, states, ped_pos = [], [], []
+        min_clear = math.inf
+        collided_steps, first_collision = 0, None
+        outcome, duration = TIMEOUT, None
+
+        for k in range(last_step + 1):
+            t = round(k * step, 9)   # no float drift in the stamps (k * 0.01 exactly)
+            for ctx in self.contexts.values():
+                ctx.now_s = t   # message arrival times are stamped with the current time
+            if k % every["robot_bridge"] == 0:
+                self.contexts["robot_bridge"].tick(t)
+            truth = robot.state(t)
+            p_robot = np.array([truth.x_m, truth.y_m])
+            p_peds = peds.positions(t)
+            times.append(t)
+            states.append((truth.x_m, truth.y_m, truth.heading_rad, truth.v_mps, truth.omega_radps))
+            ped_pos.append(p_peds)
+            if n_ped:
+                c = float(np.min(clearances_m(p_robot, p_peds, r_robot, r_ped)))
+                min_clear = min(min_clear, c)
+                if c < 0.0:
+                    collided_steps += 1
+                    if first_collision is None:
+                        first_collision = t
+            if self.path.past_end(p_robot):
+                outcome, duration = SUCCESS, t
+                break
+            if k == last_step:
+                break
+            if k % sense_every == 0:
+                if opt.oracle_predictions:
+                    bus.publish(keys.PEDS_PREDICTIONS, self._oracle(peds, t, ids))
+                else:
+                    bus.publish(keys.PEDS_DETECTIONS, PedestrianDetections(
+                        stamp_s=t, ids=ids, positions_m=peds.detect(t)))
+            for name in order[1:]:
+                if k % every[name] == 0:
+                    t0 = time.perf_counter()
+                    self.contexts[name].tick(t)
+                    compute[name].append((time.perf_counter() - t0) * 1e3)
+
+        compute_ms = {name: np.asarray(v, dtype=float) for name, v in compute.items()}
+        record = RunRecord(
+            seed=int(seed), outcome=outcome, duration_s=duration,
+            min_clearance_m=float(min_clear), collided=collided_steps > 0,
+            first_collision_s=first_collision, collision_steps=collided_steps,
+            compute_ms_mean={n: float(np.mean(v)) for n, v in compute_ms.items() if v.size})
+        return RunResult(
+            scenario=self.scenario.name, method=self.method, seed=int(seed), record=record,
+            compute_ms=compute_ms, step_s=step, times_s=np.asarray(times),
+            robot_states=np.asarray(states, dtype=float),
+            ped_positions_m=np.asarray(ped_pos, dtype=float).reshape(len(times), n_ped, 2),
+            waypoints_m=np.asarray(self.scenario.waypoints_m, dtype=float),
+            road_width_m=float(world.road_width_m), robot_radius_m=r_robot, ped_radius_m=r_ped,
+            plans=plans, guidance=guidance)
+
+    def _oracle(self, peds, t: float, ids: np.ndarray) -> PedestrianPredictions:
+        opt = self.options
+        pos = peds.futures(t, opt.oracle_dt_s, opt.oracle_steps)
+        n, k = pos.shape[0], pos.shape[1]
+        return PedestrianPredictions(
+            stamp_s=t, dt_s=opt.oracle_dt_s, radius_m=float(self.world.pedestrian_radius_m),
+            ids=ids, positions_m=pos, velocities_mps=peds.velocities_mps.copy(),
+            covariances_m2=np.zeros((n, k, 2, 2)))
+
+
+def _sim_robot(bridge: Node):
+    """The `SimulatedRobot` inside the robot bridge node (the truth of the simulation)."""
+    for attr in ("sim", "robot_sim", "simulated_robot"):
+        obj = getattr(bridge, attr, None)
+        if obj is not None and hasattr(obj, "step") and hasattr(obj, "state"):
+            return obj
+    driver = getattr(bridge, "driver", None)
+    sim = getattr(driver, "sim", None)
+    if sim is not None:
+        return sim
+    raise RuntimeError("the robot bridge node has no simulated robot (expected node.driver.sim)")
+
+
+def run_once(scenario: Scenario, method: str, seed: int, *, world: WorldConfig | None = None,
+             options: SimOptions | None = None, config_paths: dict | None = None,
+             stop_at_s: float | None = None) -> tuple[RunResult, LockstepSim]:
+    """Build a simulation, run it once, return the result and the simulation (nodes inspectable)."""
+    sim = LockstepSim(scenario, method, world, options, config_paths)
+    return sim.run(seed, stop_at_s=stop_at_s), sim

@@ -1,0 +1,115 @@
+"""The methods a lockstep run can drive the robot with, and the service nodes each one needs.
+
+- `lmpcc`: predictor + MPCC without guidance (the paper's LMPCC baseline);
+- `guidance`: predictor + guidance planner + MPCC following the selected guidance (the paper's
+  Guidance-MPCC);
+- `orca`: predictor + ORCA from the optional `pyrvo` package (a standard crowd-navigation baseline);
+- `straight`: a pure-pursuit follower blind to pedestrians, for testing the framework only.
+
+Every method also gets the robot bridge (the simulated robot) and, unless predictions come from
+the oracle, the predictor; the lockstep simulation builds those for every run. The expensive
+nodes (MPCC, guidance) are built once per worker (`Planners`) and reset between runs.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass, field
+
+from common.config import WorldConfig
+from common.runtime.node import Node
+
+METHODS = ("lmpcc", "guidance", "orca", "straight")
+BENCH_METHODS = ("lmpcc", "guidance", "orca")   # `straight` is a test controller, not a method
+
+
+class MethodUnavailable(RuntimeError):
+    """A method whose implementation (a service or an optional package) is not installed."""
+
+
+def build_service_node(service: str, config_path: str | None, world: WorldConfig, **overrides) -> Node:
+    """`services.<service>.node.build_node(config_path, world=world, **overrides)`.
+
+    Overrides the node's build_node does not take are dropped, so that a method can pass a hint
+    (`method='lmpcc'`) that only some versions of a service understand.
+    """
+    try:
+        module = importlib.import_module(f"services.{service}.node")
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("services."):
+            raise MethodUnavailable(f"service {service!r} is not implemented yet "
+                                    f"({exc.name} missing)") from None
+        raise
+    build = module.build_node
+    params = inspect.signature(build).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    kwargs = {k: v for k, v in overrides.items() if takes_any or k in params}
+    return build(config_path, world=world, **kwargs)
+
+
+def reset_node(node: Node, seed: int) -> bool:
+    """Reset a node between runs (`node.reset(seed=...)` or `node.reset()`); False if it has none."""
+    reset = getattr(node, "reset", None)
+    if reset is None:
+        return False
+    try:
+        params = inspect.signature(reset).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if "seed" in params:
+        reset(seed=seed)
+    else:
+        reset()
+    return True
+
+
+@dataclass
+class Planners:
+    """The method's planner nodes (the robot bridge and the predictor are cheap and built afresh
+    for every run by the simulation), built once per worker: guidance before MPCC.
+
+    `reset(seed)` prepares them for a new run; a node without a `reset` is rebuilt instead, so
+    that no state (warm starts, trajectory IDs, random streams) leaks from one run into the next.
+    """
+
+    method: str
+    world: WorldConfig
+    config_paths: dict = field(default_factory=dict)   # service name -> its config file
+    nodes: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r} (one of {', '.join(METHODS)})")
+        self._builders = self._make_builders()
+        self.nodes = [build() for build in self._builders]
+
+    def _make_builders(self) -> list:
+        m, w, paths = self.method, self.world, self.config_paths
+        if m == "straight":
+            from common.sim.pursuit import PursuitNode
+            return [lambda: PursuitNode(w.robot)]
+        if m == "orca":
+            from common.sim.orca import OrcaNode
+            return [lambda: OrcaNode(w)]
+        if m == "lmpcc":
+            return [lambda: build_service_node("mpcc", paths.get("mpcc"), w, method="lmpcc")]
+        if m == "guidance":
+            return [lambda: build_service_node("guidance", paths.get("guidance"), w),
+                    lambda: build_service_node("mpcc", paths.get("mpcc"), w, method="guidance")]
+        raise AssertionError(m)
+
+    def reset(self, seed: int) -> None:
+        for i, node in enumerate(self.nodes):
+            if not reset_node(node, seed):
+                # no reset: a fresh node is the only way to be sure nothing carries over
+                node.close()
+                self.nodes[i] = self._builders[i]()
+
+    def configs(self) -> dict:
+        """The configuration of each node (dataclasses as dicts) for the bench JSON."""
+        from common.sim.lockstep import node_config
+        return {n.name: node_config(n) for n in self.nodes}
+
+    def close(self) -> None:
+        for n in self.nodes:
+            n.close()

@@ -1,0 +1,144 @@
+"""ORCA (optimal reciprocal collision avoidance, van den Berg et al. 2011) as a baseline method.
+
+The optional `pyrvo` package (RVO2 bindings) computes the holonomic ORCA velocity of the robot
+among the pedestrians, with the road edges as static obstacles; `unicycle_command` turns it into
+the robot's (accel, omega) command: heading control towards the velocity's direction with the
+omega limit, speed along the heading. Install it with `pip install --no-deps pyrvo` (its metadata
+declares a large simulator dependency, ir-sim, that it never imports); the `orca` extra of
+pyproject.toml names it.
+
+The pedestrians are fed to ORCA as agents at their predicted (filtered) positions and velocities,
+the same information the MPCC gets. They do not react to the robot, while ORCA assumes that every
+agent takes half of the avoidance; the robot's radius is therefore inflated by `safety_margin_m`.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from common import keys
+from common.config import WorldConfig, bounded
+from common.geometry import Polyline
+from common.messages import PedestrianPredictions, ReferencePath, RobotState, VelocityCommand
+from common.runtime.node import Input, Node, Output
+from common.sim.methods import MethodUnavailable
+from common.sim.pursuit import carrot_velocity, unicycle_command
+
+
+@dataclass(frozen=True)
+class OrcaConfig:
+    """ORCA parameters (RVO2's names, SI units) and the unicycle tracking gains."""
+
+    rate_hz: float = bounded(20.0, 1.0, 1000.0)
+    neighbor_dist_m: float = bounded(10.0, 0.1, 100.0)
+    max_neighbors: int = bounded(16, 1, 256)
+    time_horizon_s: float = bounded(3.0, 0.1, 30.0)        # look-ahead against agents
+    time_horizon_obst_s: float = bounded(1.0, 0.05, 30.0)  # look-ahead against the road edges
+    safety_margin_m: float = bounded(0.15, 0.0, 2.0)       # robot radius inflation (non-reactive peds)
+    lookahead_m: float = bounded(1.5, 0.05, 20.0)          # preferred velocity: towards this point of the path
+    heading_gain_per_s: float = bounded(3.0, 0.0, 100.0)
+    speed_gain_per_s: float = bounded(4.0, 0.0, 100.0)
+
+
+def load_pyrvo():
+    """The `pyrvo` module, or MethodUnavailable with the install hint."""
+    try:
+        return importlib.import_module("pyrvo")
+    except ImportError:
+        raise MethodUnavailable(
+            "method 'orca' needs the optional package pyrvo: pip install --no-deps pyrvo "
+            "(or pip install -e '.[orca]' --no-deps pyrvo)") from None
+
+
+def _signed_area(poly) -> float:
+    """Shoelace signed area [m^2]: positive for a counter-clockwise polygon."""
+    x = np.array([p[0] for p in poly])
+    y = np.array([p[1] for p in poly])
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+class OrcaNode(Node):
+    """Method `orca`: inputs robot/state, peds/predictions, path/reference; output robot/cmd."""
+
+    name = "orca"
+
+    def __init__(self, world: WorldConfig, config: OrcaConfig | None = None):
+        self._rvo = load_pyrvo()
+        self.config = config or OrcaConfig()
+        self.world = world
+        self.rate_hz = self.config.rate_hz
+        self.inputs = (Input("state", keys.ROBOT_STATE, RobotState),
+                       Input("predictions", keys.PEDS_PREDICTIONS, PedestrianPredictions),
+                       Input("path", keys.PATH_REFERENCE, ReferencePath))
+        self.outputs = (Output("cmd", keys.ROBOT_CMD, VelocityCommand),)
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self._sim = None
+        self._path_msg: ReferencePath | None = None
+        self._path: Polyline | None = None
+        self._seq = 0
+
+    def _simulator(self, path_msg: ReferencePath):
+        """A fresh RVO2 simulator with the road edges of this path as obstacles."""
+        c, r = self.config, self.world.robot
+        sim = self._rvo.RVOSimulator(1.0 / c.rate_hz, c.neighbor_dist_m, c.max_neighbors,
+                                     c.time_horizon_s, c.time_horizon_obst_s,
+                                     r.radius_m + c.safety_margin_m, r.v_max_mps)
+        half = path_msg.road_width_m / 2.0
+        pts = self._path.points_m
+        thick_m = 0.2   # the edges are thin walls just outside the road
+        for i in range(len(pts) - 1):
+            a, b = pts[i], pts[i + 1]
+            t = (b - a) / np.linalg.norm(b - a)
+            n = np.array([-t[1], t[0]])
+            # extend the first and last segments so the walls enclose the robot beyond the ends
+            a2 = a - t * (50.0 if i == 0 else 0.0)
+            b2 = b + t * (50.0 if i == len(pts) - 2 else 0.0)
+            for side in (1.0, -1.0):
+                inner_a, inner_b = a2 + side * half * n, b2 + side * half * n
+                outer_a, outer_b = inner_a + side * thick_m * n, inner_b + side * thick_m * n
+                poly = [inner_a, inner_b, outer_b, outer_a]
+                if _signed_area(poly) < 0:   # RVO2 wants counter-clockwise polygons
+                    poly = poly[::-1]
+                sim.add_obstacle([tuple(map(float, p)) for p in poly])
+        sim.process_obstacles()
+        return sim
+
+    def tick(self, ctx) -> None:
+        state, path_msg = ctx.latest("state"), ctx.latest("path")
+        preds = ctx.latest("predictions")
+        if state is None or path_msg is None:
+            return
+        if path_msg is not self._path_msg:
+            self._path_msg, self._path = path_msg, Polyline(path_msg.waypoints_m)
+            self._sim = self._simulator(path_msg)
+        c, r = self.config, self.world.robot
+        sim = self._sim
+        sim.clear_agents()
+        v_robot = (state.v_mps * np.cos(state.heading_rad), state.v_mps * np.sin(state.heading_rad))
+        me = sim.add_agent((state.x_m, state.y_m), c.neighbor_dist_m, c.max_neighbors,
+                           c.time_horizon_s, c.time_horizon_obst_s, r.radius_m + c.safety_margin_m,
+                           r.v_max_mps, tuple(map(float, v_robot)))
+        pref = carrot_velocity(state, self._path, c.lookahead_m, path_msg.v_ref_mps)
+        sim.set_agent_pref_velocity(me, tuple(map(float, pref)))
+        if preds is not None and preds.count:
+            # the pedestrians at now, by the predictions' constant velocity from their stamp
+            now = preds.positions_at(np.array([ctx.now_s]))[:, 0, :]
+            for p, v in zip(now, preds.velocities_mps):
+                vmax = float(np.linalg.norm(v)) + 1e-3
+                a = sim.add_agent(tuple(map(float, p)), c.neighbor_dist_m, c.max_neighbors,
+                                  c.time_horizon_s, c.time_horizon_obst_s,
+                                  float(preds.radius_m), vmax, tuple(map(float, v)))
+                sim.set_agent_pref_velocity(a, tuple(map(float, v)))
+        sim.do_step()
+        vel = sim.get_agent_velocity(me)
+        cmd = unicycle_command(state, np.array([vel.x, vel.y]), r, c.heading_gain_per_s,
+                               c.speed_gain_per_s, ctx.now_s, 5.0 / self.rate_hz)
+        self._seq += 1
+        ctx.publish("cmd", VelocityCommand(stamp_s=cmd.stamp_s, v_mps=cmd.v_mps,
+                                           omega_radps=cmd.omega_radps, accel_mps2=cmd.accel_mps2,
+                                           valid_for_s=cmd.valid_for_s, seq=self._seq,
+                                           status=cmd.status))
