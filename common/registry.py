@@ -1,0 +1,35 @@
+"""Service registry: service name -> the module whose `build_node` makes its Node.
+
+Each `services/<name>/node.py` defines
+    build_node(config_path: str | None = None, world: WorldConfig | None = None, **overrides) -> Node
+Modules are imported only when a service is built, so `gmpcc monitor` does not load CasADi and a
+service that is not written yet does not break the others. A factory can also be named directly
+as "package.module:function" (test nodes, a user's own service).
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+SERVICES: dict[str, str] = {
+    "robot_bridge": "services.robot_bridge.node",
+    "predictor": "services.predictor.node",
+    "guidance": "services.guidance.node",
+    "mpcc": "services.mpcc.node",
+}
+
+
+def factory(name_or_spec: str) -> Callable:
+    """The build_node function of a registered service name or of "module:function"."""
+    if ":" in name_or_spec:
+        module_name, func_name = name_or_spec.split(":", 1)
+    elif name_or_spec in SERVICES:
+        module_name, func_name = SERVICES[name_or_spec], "build_node"
+    else:
+        raise KeyError(f"unknown service {name_or_spec!r} (known: {', '.join(SERVICES)}; "
+                       "or give 'package.module:function')")
+    module = importlib.import_module(module_name)
+    try:
+        return getattr(module, func_name)
+    except AttributeError:
+        raise KeyError(f"{module_name} has no {func_name}()") from None

@@ -1,0 +1,115 @@
+"""Opening Zenoh sessions: the one shared set of command-line flags and the config they build.
+
+Every gmpcc program (services, launch, monitor, echo, hz, inject, router, benchmarks) calls
+`add_zenoh_arguments(parser)` and then `open_session(args)`, so they all speak the same flags:
+
+    --ns NS              key namespace (default gmpcc)
+    --mode MODE          peer | client | router
+    --connect ENDPOINT   repeatable, e.g. tcp/127.0.0.1:7451
+    --listen ENDPOINT    repeatable
+    --zenoh-config FILE  a Zenoh JSON5 config (deploy/zenoh/*.json5); the flags above override it
+    --lease-ms MS        liveliness lease this process announces (transport/link/tx/lease)
+
+Defaults (measured on these machines, see /work/shared/DESIGN.md): multicast scouting off (it is
+unreliable in containers), explicit loopback endpoints. A program given no endpoint at all
+connects to every listen endpoint of the local placement (deploy/local.yaml), so `gmpcc monitor`
+reaches a `gmpcc launch deploy/local.yaml` with no flags.
+
+Sessions must be closed explicitly: a process that exits with an open session and a callback
+subscriber hangs (DESIGN.md). Use `with open_session(args) as session:`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+
+import zenoh
+
+from common import keys
+from common import placement as placement_mod
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass(frozen=True)
+class SessionOptions:
+    """What a session is opened with; built from flags (`from_args`) or by code (tests, launch).
+
+    `lease_ms` is the liveliness lease this session announces: a frozen process is declared gone
+    by the others after it (Zenoh's default is 10 s, too slow to notice a stuck service).
+    """
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    lease_ms: int = 1000
+    multicast: bool = False
+    extra: dict = field(default_factory=dict)   # further "path/in/config": value pairs
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace, *, default_connect: bool = True) -> "SessionOptions":
+        """Options from parsed `add_zenoh_arguments` flags.
+
+        With `default_connect` and no endpoint and no config file given, connect to the local
+        placement's listen endpoints, so tools find a local launch without flags.
+        """
+        connect = tuple(args.connect or ())
+        listen = tuple(args.listen or ())
+        config_file = args.zenoh_config
+        if default_connect and not connect and not listen and not config_file:
+            connect = placement_mod.default_endpoints()
+        return cls(mode=args.mode or "peer", connect=connect, listen=listen,
+                   config_file=config_file, lease_ms=args.lease_ms)
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, *, lease_ms: int = 1000) -> None:
+    """Add the common Zenoh flags (and --ns) to a command's parser."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--ns", default=keys.DEFAULT_NAMESPACE,
+                   help="key namespace (default %(default)s)")
+    g.add_argument("--mode", choices=MODES, default=None, help="session mode (default peer)")
+    g.add_argument("--connect", "-e", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7451 (repeatable); default: "
+                        "the listen endpoints of deploy/local.yaml")
+    g.add_argument("--listen", "-l", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to listen on (repeatable)")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh JSON5 config file (deploy/zenoh/*.json5); flags override it")
+    g.add_argument("--lease-ms", type=int, default=lease_ms,
+                   help="liveliness lease announced by this process, ms (default %(default)s)")
+
+
+def build_config(opts: SessionOptions) -> zenoh.Config:
+    """A zenoh.Config from options: the file (if any), then the explicit settings on top."""
+    cfg = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    if opts.config_file is None or opts.mode != "peer":
+        cfg.insert_json5("mode", json.dumps(opts.mode))
+    if opts.config_file is None:
+        # multicast scouting is unreliable in containers and would reach beyond loopback
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(opts.multicast))
+    if opts.connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
+    if opts.listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
+    elif opts.config_file is None and opts.mode == "peer":
+        # a peer listening on nothing still opens a default port on every interface; listen on
+        # nothing explicitly so only the endpoints we name are used
+        cfg.insert_json5("listen/endpoints", "[]")
+    cfg.insert_json5("transport/link/tx/lease", json.dumps(int(opts.lease_ms)))
+    for path, value in opts.extra.items():
+        cfg.insert_json5(path, json.dumps(value))
+    return cfg
+
+
+def open_session(opts: SessionOptions | argparse.Namespace) -> zenoh.Session:
+    """Open a session (a context manager: `with open_session(...) as s:` closes it)."""
+    if isinstance(opts, argparse.Namespace):
+        opts = SessionOptions.from_args(opts)
+    return zenoh.open(build_config(opts))
+
+
+def payload_bytes(sample: zenoh.Sample) -> bytes:
+    """The payload of a sample as bytes."""
+    return sample.payload.to_bytes()

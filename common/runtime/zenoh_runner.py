@@ -1,0 +1,298 @@
+"""The Zenoh runner: runs one `Node` as a service process.
+
+It declares the node's inputs (a subscriber per input), outputs (a publisher per output), the
+liveliness token `<ns>/alive/<service>` and the diagnostics publisher `<ns>/diag/<service>`,
+then ticks the node at its rate on a drift-free schedule until SIGINT/SIGTERM, and closes
+everything explicitly (DESIGN.md: an unclosed session with callback subscribers hangs at exit).
+
+Receiving: the Zenoh callback only appends (payload bytes, wall-clock receive time) to the
+input's pending buffer; decoding happens in the service loop at the start of each tick, through
+`InputState.accept_payload` (codec.decode with the expected type). Every arrival is validated,
+also on LATEST inputs, so that a faulty publisher shows in the diagnostics even when a valid
+message follows it; the node of a LATEST input sees only the newest valid message (a ring of
+one), a QUEUE input every valid message in order. A malformed message is dropped, counted on its
+input and logged once per distinct reason; the service keeps its rate.
+
+Scheduling: tick k is due at start + k / rate_hz. A tick whose compute time exceeds the period
+is an overrun; the slots it made the loop miss are skipped (not run back to back), so the rate
+stays the configured one and the schedule does not drift.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import socket
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import zenoh
+
+from common import codec, keys
+from common import messages as m
+from common.runtime.node import LATEST, InputState, Node
+from common.runtime.session import SessionOptions, open_session
+from common.runtime.stats import TimingWindow
+
+log = logging.getLogger("gmpcc.runtime")
+
+
+class _Pending:
+    """Arrivals of one input not yet decoded: filled by the Zenoh callback thread, emptied by the
+    service loop. Bounded: under a flood the oldest arrivals are dropped (and counted)."""
+
+    def __init__(self, limit: int):
+        self.items: deque = deque(maxlen=limit)
+        self.arrived = 0
+        self._lock = threading.Lock()
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        # keep the Zenoh thread free: copy the bytes, stamp the time, nothing else
+        item = (sample.payload.to_bytes(), time.time())
+        with self._lock:
+            self.items.append(item)
+            self.arrived += 1
+
+    def take(self) -> list:
+        with self._lock:
+            items = list(self.items)
+            self.items.clear()
+        return items
+
+
+class _Context:
+    """The TickContext the node sees (see common.runtime.node.TickContext)."""
+
+    def __init__(self, runner: "ZenohRunner"):
+        self._runner = runner
+        self.now_s = 0.0
+
+    def latest(self, name: str) -> Any | None:
+        return self._runner.inputs[name].latest
+
+    def received_s(self, name: str) -> float | None:
+        return self._runner.inputs[name].received_s
+
+    def drain(self, name: str) -> list:
+        return self._runner.inputs[name].drain()
+
+    def publish(self, name: str, msg: Any) -> None:
+        self._runner.publish(name, msg)
+
+
+def _plain(value: Any, depth: int = 0) -> Any:
+    """Diagnostics 'extra' made wire-safe: finite numbers, short text, shallow dicts/lists."""
+    if isinstance(value, bool) or value is None:
+        return value
+    if isinstance(value, (int, float)) or hasattr(value, "item"):
+        try:
+            value = value.item() if hasattr(value, "item") else value
+        except (TypeError, ValueError):
+            return str(value)[:200]
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        return value
+    if isinstance(value, str):
+        return value[:codec.MAX_STRING_CHARS]
+    if isinstance(value, dict) and depth < 2:
+        return {str(k): _plain(v, depth + 1) for k, v in list(value.items())[:codec.MAX_DICT_ITEMS]}
+    if isinstance(value, (list, tuple)) and depth < 2:
+        return [_plain(v, depth + 1) for v in list(value)[:codec.MAX_DICT_ITEMS]]
+    return str(value)[:200]
+
+
+class ZenohRunner:
+    """Runs `node` on an open `session` under `namespace`.
+
+    `rate_hz` overrides the node's rate; `name` the service name (keys diag/<name>,
+    alive/<name>); `diag_period_s` is the diagnostics window (about 1 s); `latest_pending` bounds
+    the arrivals of a LATEST input buffered between two ticks.
+    """
+
+    def __init__(self, node: Node, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE,
+                 *, rate_hz: float | None = None, name: str | None = None,
+                 diag_period_s: float = 1.0, latest_pending: int = 64):
+        self.node = node
+        self.session = session
+        self.namespace = namespace
+        self.name = name or node.name
+        self.rate_hz = float(rate_hz or node.rate_hz)
+        if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
+            raise ValueError(f"rate_hz must be positive, got {self.rate_hz}")
+        self.diag_period_s = diag_period_s
+        self.inputs: dict[str, InputState] = {s.name: InputState(s) for s in node.inputs}
+        self._outputs = {s.name: s for s in node.outputs}
+        self._pending: dict[str, _Pending] = {
+            s.name: _Pending(latest_pending if s.mode == LATEST else s.queue_size)
+            for s in node.inputs}
+        self._logged: dict[str, set] = {s.name: set() for s in node.inputs}
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subscribers: list = []
+        self._token = None
+        self._diag_pub = None
+        self.stop_event = threading.Event()
+        self.ticks = 0
+        self.overruns = 0
+        self.tick_errors = 0
+        self._tick_errors_logged: set = set()
+        self._window = TimingWindow()
+        self._host = socket.gethostname()
+
+    # --- setup / teardown ---------------------------------------------------------------------
+    def declare(self) -> None:
+        """Declare publishers, subscribers, the diagnostics publisher and the liveliness token."""
+        for spec in self.node.outputs:
+            self._publishers[spec.name] = self.session.declare_publisher(
+                keys.key(self.namespace, spec.key))
+        for spec in self.node.inputs:
+            self._subscribers.append(self.session.declare_subscriber(
+                keys.key(self.namespace, spec.key), self._pending[spec.name].callback))
+        self._diag_pub = self.session.declare_publisher(keys.diag_key(self.namespace, self.name))
+        # the token last: a service is "alive" once it can receive and publish
+        self._token = self.session.liveliness().declare_token(
+            keys.alive_key(self.namespace, self.name))
+
+    def undeclare(self) -> None:
+        for entity in [self._token, *self._subscribers, self._diag_pub,
+                       *self._publishers.values()]:
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except zenoh.ZError:
+                    pass  # already gone with a closed session
+        self._token = None
+        self._subscribers.clear()
+        self._publishers.clear()
+        self._diag_pub = None
+
+    # --- the loop -----------------------------------------------------------------------------
+    def publish(self, name: str, msg: Any) -> None:
+        spec = self._outputs[name]
+        if type(msg) is not spec.msg_type:
+            raise TypeError(f"output {name!r} carries {spec.msg_type.__name__}, "
+                            f"got {type(msg).__name__}")
+        self._publishers[name].put(codec.encode(msg))
+
+    def _take_inputs(self) -> None:
+        for name, pending in self._pending.items():
+            state = self.inputs[name]
+            for payload, received_s in pending.take():
+                reason = state.accept_payload(payload, received_s)
+                if reason is not None:
+                    seen = self._logged[name]
+                    if reason not in seen and len(seen) < 64:
+                        seen.add(reason)
+                        log.warning("%s: input %s rejected a message: %s", self.name, name, reason)
+
+    def _tick(self, ctx: _Context) -> float:
+        """One tick; returns its compute time in seconds (input decoding included)."""
+        t0 = time.perf_counter()
+        ctx.now_s = time.time()
+        self._take_inputs()
+        try:
+            self.node.tick(ctx)
+        except Exception as exc:  # a node bug must not take the service (and its token) down
+            self.tick_errors += 1
+            what = f"{type(exc).__name__}: {exc}"
+            if what not in self._tick_errors_logged and len(self._tick_errors_logged) < 64:
+                self._tick_errors_logged.add(what)
+                log.exception("%s: tick failed", self.name)
+        return time.perf_counter() - t0
+
+    def diagnostics(self, window_s: float) -> m.ServiceDiagnostics:
+        """Diagnostics over the last window of `window_s` seconds."""
+        now_s = time.time()
+        stats = self._window.summary_ms()
+        inputs = {}
+        for name, state in self.inputs.items():
+            pending = self._pending[name]
+            inputs[name] = {
+                "age_s": (now_s - state.received_s) if state.received_s is not None else -1.0,
+                "received": state.received,
+                "rejected": state.rejected,
+                # arrivals pushed out of a full buffer before the loop could look at them
+                "dropped": max(0, pending.arrived - state.received - state.rejected
+                               - len(pending.items)),
+                "last_error": state.last_error,
+            }
+        try:
+            extra = _plain(dict(self.node.diagnostics_extra() or {}))
+        except Exception as exc:
+            extra = {"diagnostics_error": f"{type(exc).__name__}: {exc}"[:200]}
+        extra["tick_errors"] = self.tick_errors
+        return m.ServiceDiagnostics(
+            stamp_s=now_s, service=self.name, host=self._host, pid=os.getpid(),
+            target_hz=self.rate_hz, rate_hz=len(self._window) / window_s if window_s > 0 else 0.0,
+            ticks=self.ticks, overruns=self.overruns, compute_ms_mean=stats["mean"],
+            compute_ms_p50=stats["p50"], compute_ms_p95=stats["p95"], compute_ms_max=stats["max"],
+            rejected=sum(s.rejected for s in self.inputs.values()), inputs=inputs, extra=extra)
+
+    def run(self) -> None:
+        """Tick until `stop_event` is set (declare() first; the caller closes the session)."""
+        period_s = 1.0 / self.rate_hz
+        ctx = _Context(self)
+        start = time.monotonic()
+        slot = 0
+        window_start = start
+        while not self.stop_event.is_set():
+            compute_s = self._tick(ctx)
+            self.ticks += 1
+            self._window.record(compute_s)
+            if compute_s > period_s:
+                self.overruns += 1
+            now = time.monotonic()
+            # next slot on the grid start + k * period, skipping the ones already missed
+            slot = max(slot + 1, math.floor((now - start) / period_s) + 1)
+            if now - window_start >= self.diag_period_s:
+                self._diag_pub.put(codec.encode(self.diagnostics(now - window_start)))
+                self._window.reset()
+                window_start = now
+            self.stop_event.wait(max(0.0, start + slot * period_s - time.monotonic()))
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+
+def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_NAMESPACE, *,
+                rate_hz: float | None = None, name: str | None = None) -> int:
+    """Run a node as this process's service until SIGINT/SIGTERM; returns the exit code.
+
+    Opens the session, declares everything, ticks, then closes node, entities and session in
+    that order whatever happens.
+    """
+    runner_box: dict[str, ZenohRunner] = {}
+    stop_requested = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop_requested.set()
+        runner = runner_box.get("runner")
+        if runner is not None:
+            runner.stop()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    session = open_session(opts)
+    try:
+        runner = ZenohRunner(node, session, namespace, rate_hz=rate_hz, name=name)
+        runner_box["runner"] = runner
+        if stop_requested.is_set():
+            return 0
+        runner.declare()
+        log.info("%s: up at %.1f Hz on %s (pid %d), listen %s, connect %s", runner.name,
+                 runner.rate_hz, namespace, os.getpid(), list(opts.listen), list(opts.connect))
+        try:
+            runner.run()
+        finally:
+            try:
+                node.close()
+            finally:
+                runner.undeclare()
+        log.info("%s: stopped after %d ticks (%d overruns)", runner.name, runner.ticks,
+                 runner.overruns)
+        return 0
+    finally:
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
