@@ -119,7 +119,7 @@ class LockstepSim:
 
     def __init__(self, scenario: Scenario, method: str, world: WorldConfig | None = None,
                  options: SimOptions | None = None, config_paths: dict | None = None,
-                 planners: Planners | None = None):
+                 planners: Planners | None = None, overrides: dict | None = None):
         self.scenario = scenario
         self.method = method
         self.options = options or SimOptions()
@@ -127,7 +127,8 @@ class LockstepSim:
         base = world or WorldConfig()
         # the scenario's road is the world's road in this run
         self.world = dataclasses.replace(base, road_width_m=scenario.road_width_m)
-        self.planners = planners or Planners(method, self.world, self.config_paths)
+        self.overrides = dict(overrides or {})   # service name -> {field: value} for build_node
+        self.planners = planners or Planners(method, self.world, self.config_paths, self.overrides)
         self.path = Polyline(scenario.waypoints_m)
         self.contexts: dict[str, BusContext] = {}
         self._run_nodes: list[Node] = []
@@ -142,11 +143,12 @@ class LockstepSim:
             reference_path=[tuple(map(float, p)) for p in self.scenario.waypoints_m],
             road_width_m=float(self.scenario.road_width_m), v_ref_mps=float(self.world.v_ref_mps),
             start_x_m=float(p0[0]), start_y_m=float(p0[1]),
-            start_heading_rad=float(np.arctan2(tangent[1], tangent[0])), start_v_mps=0.0)
+            start_heading_rad=float(np.arctan2(tangent[1], tangent[0])), start_v_mps=0.0,
+            **self.overrides.get("robot_bridge", {}))
         nodes = [bridge]
         if not self.options.oracle_predictions:
             nodes.append(build_service_node("predictor", self.config_paths.get("predictor"),
-                                            self.world))
+                                            self.world, **self.overrides.get("predictor", {})))
         return nodes
 
     @property
@@ -283,7 +285,8 @@ def _sim_robot(bridge: Node):
 
 def run_once(scenario: Scenario, method: str, seed: int, *, world: WorldConfig | None = None,
              options: SimOptions | None = None, config_paths: dict | None = None,
+             overrides: dict | None = None,
              stop_at_s: float | None = None) -> tuple[RunResult, LockstepSim]:
     """Build a simulation, run it once, return the result and the simulation (nodes inspectable)."""
-    sim = LockstepSim(scenario, method, world, options, config_paths)
+    sim = LockstepSim(scenario, method, world, options, config_paths, overrides=overrides)
     return sim.run(seed, stop_at_s=stop_at_s), sim

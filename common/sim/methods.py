@@ -75,6 +75,7 @@ class Planners:
     method: str
     world: WorldConfig
     config_paths: dict = field(default_factory=dict)   # service name -> its config file
+    overrides: dict = field(default_factory=dict)      # service name -> {field: value}
     nodes: list = field(default_factory=list)
 
     def __post_init__(self):
@@ -85,6 +86,9 @@ class Planners:
 
     def _make_builders(self) -> list:
         m, w, paths = self.method, self.world, self.config_paths
+
+        def service(name, **kw):
+            return build_service_node(name, paths.get(name), w, **{**kw, **self.overrides.get(name, {})})
         if m == "straight":
             from common.sim.pursuit import PursuitNode
             return [lambda: PursuitNode(w.robot)]
@@ -92,10 +96,9 @@ class Planners:
             from common.sim.orca import OrcaNode
             return [lambda: OrcaNode(w)]
         if m == "lmpcc":
-            return [lambda: build_service_node("mpcc", paths.get("mpcc"), w, method="lmpcc")]
+            return [lambda: service("mpcc", method="lmpcc")]
         if m == "guidance":
-            return [lambda: build_service_node("guidance", paths.get("guidance"), w),
-                    lambda: build_service_node("mpcc", paths.get("mpcc"), w, method="guidance")]
+            return [lambda: service("guidance"), lambda: service("mpcc", method="guidance")]
         raise AssertionError(m)
 
     def reset(self, seed: int) -> None:
