@@ -1,0 +1,45 @@
+"""The predictor service: Kalman tracks of pedestrians from peds/detections, constant-velocity
+predictions on peds/predictions.
+
+Each tick at `rate_hz` (default 20 Hz), at time t = ctx.now_s: every detection message received
+since the last tick (a QUEUE input, none lost to a faster detector) is incorporated in stamp
+order, each at its own stamp; tracks undetected for track_timeout_s are deleted; the predictions
+are made from the filters' latest state predicted to t, over horizon_steps steps of dt_s.
+"""
+from __future__ import annotations
+
+from common import keys
+from common.config import WorldConfig
+from common.messages import PedestrianDetections, PedestrianPredictions
+from common.runtime.node import QUEUE, Input, Node, Output, TickContext
+from services.predictor.config import PredictorConfig, load_config
+from services.predictor.core import Predictor
+
+
+class PredictorNode(Node):
+    name = "predictor"
+    inputs = (Input("detections", keys.PEDS_DETECTIONS, PedestrianDetections, QUEUE),)
+    outputs = (Output("predictions", keys.PEDS_PREDICTIONS, PedestrianPredictions),)
+
+    def __init__(self, config: PredictorConfig, world: WorldConfig):
+        self.config = config
+        self.rate_hz = config.rate_hz
+        self.core = Predictor(config, radius_m=world.pedestrian_radius_m)
+        self.messages = 0
+
+    def tick(self, ctx: TickContext) -> None:
+        batch = sorted(ctx.drain("detections"), key=lambda d: d.stamp_s)
+        for detections in batch:
+            self.core.update(detections)
+        self.messages += len(batch)
+        ctx.publish("predictions", self.core.step(None, ctx.now_s))
+
+    def diagnostics_extra(self) -> dict:
+        return {**self.core.stats(), "messages": self.messages}
+
+
+def build_node(config_path: str | None = None, world: WorldConfig | None = None,
+               **overrides) -> PredictorNode:
+    """The predictor from its config file (default: the package's config.yaml) with `overrides`
+    of top-level fields, e.g. track_timeout_s=2.0."""
+    return PredictorNode(load_config(config_path, **overrides), world or WorldConfig())
