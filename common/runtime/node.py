@@ -50,6 +50,10 @@ class TickContext(Protocol):
     def drain(self, name: str) -> list:
         """All valid messages of a QUEUE input since the last drain, oldest first."""
 
+    def rejected(self, name: str) -> int:
+        """How many arrivals on an input were refused by the decoder so far (the robot bridge
+        reports it in RobotState.cmd_rejected)."""
+
     def publish(self, name: str, msg: Any) -> None:
         """Publish a message on an output."""
 
@@ -162,6 +166,9 @@ class BusContext:
 
     def drain(self, name: str) -> list:
         return self._inputs[name].drain()
+
+    def rejected(self, name: str) -> int:
+        return self._inputs[name].rejected
 
     def publish(self, name: str, msg: Any) -> None:
         self.bus.publish(self._outputs[name].key, msg)

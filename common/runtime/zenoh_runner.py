@@ -79,6 +79,9 @@ class _Context:
     def drain(self, name: str) -> list:
         return self._runner.inputs[name].drain()
 
+    def rejected(self, name: str) -> int:
+        return self._runner.inputs[name].rejected
+
     def publish(self, name: str, msg: Any) -> None:
         self._runner.publish(name, msg)
 

@@ -93,7 +93,8 @@ class RobotBridgeNode(Node):
         cfg = self.config
         self.driver.update(now_s)
 
-        # the runner counts payloads its decoder refused; a runner without that count gives 0
+        # the runner counts payloads its decoder refused (TickContext.rejected); a context of
+        # an older runner without that count reports none
         rejected = getattr(ctx, "rejected", None)
         if rejected is not None:
             self.cmd_rejected_codec = int(rejected("cmd"))
