@@ -25,6 +25,7 @@ import numpy as np
 
 from common.config import ConfigError, WorldConfig
 from common.sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
+from common.sim.metrics import ERROR, RunRecord
 from common.sim.scenarios import load_scenario
 
 SERVICES = ("robot_bridge", "predictor", "guidance", "mpcc")
@@ -179,7 +180,20 @@ class _Worker:
         sim = LockstepSim(scenario, method, world, self.options, self.config_paths,
                           planners=self.planners[key])
         t0 = time.perf_counter()
-        result = sim.run(seed)
+        try:
+            result = sim.run(seed)
+        except MethodUnavailable:
+            raise
+        except Exception as exc:  # noqa: BLE001 - one broken run must not lose the others
+            # a bug in a node: record it (the bench reports it and exits non-zero) and start the
+            # method afresh, since its nodes may be left in any state
+            del self.planners[key]
+            import traceback
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            record = RunRecord(seed=seed, outcome=ERROR, duration_s=None,
+                               min_clearance_m=float("nan"), collided=False,
+                               error=f"{type(exc).__name__}: {exc} ({where.filename}:{where.lineno})")
+            return index, method, seed, record, {}, time.perf_counter() - t0
         wall_s = time.perf_counter() - t0
         compute = {k: v.astype(np.float32) for k, v in result.compute_ms.items()}
         return index, method, seed, result.record, compute, wall_s
@@ -366,7 +380,8 @@ def markdown_table(doc: dict) -> str:
             clear = m["min_clearance_m"]
             lines.append(
                 f"| {title} | {mtitle} | ours | {_mean_std(m['task_duration_s'])} "
-                f"| {m['collision_runs']} / {m['runs']} | {m['timeouts']} "
+                f"| {m['collision_runs']} / {m['runs']} | {m['timeouts']}"
+                f"{' (' + str(m['errors']) + ' failed)' if m['errors'] else ''} "
                 f"| {_mean_std(local)} | {_mean_std(comp.get('guidance'))} "
                 f"| {'-' if clear is None else f'{clear:.2f}'} |")
     if cfg.get("skipped_methods"):
@@ -398,7 +413,12 @@ def run(args) -> int:
     if args.table:
         Path(args.table).write_text(table)
     print(table, end="")
-    return 0
+    errors = [(label, method, r) for label, per in doc["results"].items()
+              for method, m in per.items() for r in m["run_records"] if r["outcome"] == ERROR]
+    for label, method, r in errors[:20]:
+        print(f"gmpcc bench: run failed: {label} {method} seed {r['seed']}: {r['error']}",
+              file=sys.stderr)
+    return 1 if errors else 0
 
 
 def _json_default(obj):

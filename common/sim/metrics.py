@@ -13,12 +13,14 @@ Standard deviations are population standard deviations (ddof = 0) so that a sing
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 SUCCESS = "success"
 TIMEOUT = "timeout"
+ERROR = "error"      # the run raised (a bug): kept in the record, counted in `errors`
 # Quantile levels [%] kept per component so that `gmpcc plot` can draw compute-time
 # distributions without storing every sample in the JSON.
 QUANTILE_LEVELS_PCT = tuple(range(0, 101, 2))
@@ -65,6 +67,7 @@ class RunRecord:
     first_collision_s: float | None = None
     collision_steps: int = 0
     compute_ms_mean: dict = field(default_factory=dict)
+    error: str = ""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -72,6 +75,10 @@ class RunRecord:
             if d[k] is not None:
                 d[k] = round(float(d[k]), 4)
         d["compute_ms_mean"] = {k: round(float(v), 3) for k, v in self.compute_ms_mean.items()}
+        if not math.isfinite(self.min_clearance_m):
+            d["min_clearance_m"] = None   # no pedestrian, or the run failed: JSON has no inf
+        if not self.error:
+            del d["error"]
         return d
 
 
@@ -87,6 +94,7 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
         "runs": len(records),
         "collision_runs": sum(1 for r in records if r.collided),
         "timeouts": sum(1 for r in records if r.outcome == TIMEOUT),
+        "errors": sum(1 for r in records if r.outcome == ERROR),
         "finished": int(durations.size),
         "task_duration_s": {
             "mean": float(np.mean(durations)) if durations.size else None,

@@ -105,7 +105,15 @@ class OrcaNode(Node):
                     poly = poly[::-1]
                 sim.add_obstacle([tuple(map(float, p)) for p in poly])
         sim.process_obstacles()
+        sim.add_agent((0.0, 0.0), c.neighbor_dist_m, c.max_neighbors, c.time_horizon_s,
+                      c.time_horizon_obst_s, r.radius_m + c.safety_margin_m, r.v_max_mps,
+                      (0.0, 0.0))   # agent 0: the robot
         return sim
+
+    @staticmethod
+    def _parking(agent: int) -> tuple[float, float]:
+        """Where a spare agent waits: far from everything and from each other [m]."""
+        return (1.0e5 + 100.0 * agent, 1.0e5)
 
     def tick(self, ctx) -> None:
         state, path_msg = ctx.latest("state"), ctx.latest("path")
@@ -117,22 +125,34 @@ class OrcaNode(Node):
             self._sim = self._simulator(path_msg)
         c, r = self.config, self.world.robot
         sim = self._sim
-        sim.clear_agents()
+        # RVO2's clear_agents leaves freed agents in its k-d tree (use after free, results that
+        # depend on earlier runs): agents are created once and reused, spare ones parked far away
         v_robot = (state.v_mps * np.cos(state.heading_rad), state.v_mps * np.sin(state.heading_rad))
-        me = sim.add_agent((state.x_m, state.y_m), c.neighbor_dist_m, c.max_neighbors,
-                           c.time_horizon_s, c.time_horizon_obst_s, r.radius_m + c.safety_margin_m,
-                           r.v_max_mps, tuple(map(float, v_robot)))
+        me = 0
+        sim.set_agent_position(me, (float(state.x_m), float(state.y_m)))
+        sim.set_agent_velocity(me, tuple(map(float, v_robot)))
         pref = carrot_velocity(state, self._path, c.lookahead_m, path_msg.v_ref_mps)
         sim.set_agent_pref_velocity(me, tuple(map(float, pref)))
-        if preds is not None and preds.count:
+        n = preds.count if preds is not None else 0
+        while sim.get_num_agents() < n + 1:
+            sim.add_agent(self._parking(sim.get_num_agents()), c.neighbor_dist_m, c.max_neighbors,
+                          c.time_horizon_s, c.time_horizon_obst_s, 0.01, 0.0, (0.0, 0.0))
+        if n:
             # the pedestrians at now, by the predictions' constant velocity from their stamp
             now = preds.positions_at(np.array([ctx.now_s]))[:, 0, :]
-            for p, v in zip(now, preds.velocities_mps):
-                vmax = float(np.linalg.norm(v)) + 1e-3
-                a = sim.add_agent(tuple(map(float, p)), c.neighbor_dist_m, c.max_neighbors,
-                                  c.time_horizon_s, c.time_horizon_obst_s,
-                                  float(preds.radius_m), vmax, tuple(map(float, v)))
-                sim.set_agent_pref_velocity(a, tuple(map(float, v)))
+        for a in range(1, sim.get_num_agents()):
+            if a <= n:
+                p, v = now[a - 1], preds.velocities_mps[a - 1]
+                sim.set_agent_position(a, (float(p[0]), float(p[1])))
+                sim.set_agent_velocity(a, (float(v[0]), float(v[1])))
+                sim.set_agent_pref_velocity(a, (float(v[0]), float(v[1])))
+                sim.set_agent_radius(a, float(preds.radius_m))
+                sim.set_agent_max_speed(a, float(np.linalg.norm(v)) + 1e-3)
+            else:
+                sim.set_agent_position(a, self._parking(a))
+                sim.set_agent_velocity(a, (0.0, 0.0))
+                sim.set_agent_pref_velocity(a, (0.0, 0.0))
+                sim.set_agent_max_speed(a, 0.0)
         sim.do_step()
         vel = sim.get_agent_velocity(me)
         cmd = unicycle_command(state, np.array([vel.x, vel.y]), r, c.heading_gain_per_s,
