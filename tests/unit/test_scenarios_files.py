@@ -1,0 +1,49 @@
+"""Scenario files: a bad file is refused with the field named (EXPERIMENTS.md)."""
+import pytest
+
+from common.config import ConfigError
+from common.sim.scenarios import BUILTIN_SCENARIOS, load_scenario
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "s.yaml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("text, field", [
+    ("pedestrians:\n  - {start: [12, -3], goal: [12, 3]}\n", "name"),
+    ("name: x\nroad_width_m: wide\n", "road_width_m"),
+    ("name: x\npedestrians:\n  - {start: [12, -3], goal: [12, 3], speed_mps: fast}\n",
+     "pedestrians[0].speed_mps"),
+    ("name: x\npedestrians:\n  - {start: [12], goal: [12, 3]}\n", "pedestrians[0].start"),
+    ("name: x\nrandom: {count: 8, colour: red}\n", "random.colour"),
+    ("name: x\nrandom: {count: -1}\n", "random.count"),
+    ("name: x\nrandom: {count: 2, start_region: {x: [5, 1], y: [0, 1]}}\n", "random.start_region.x"),
+    ("name: x\ntime_limit_s: 0\n", "time_limit_s"),
+    ("name: x\nreference_path: [[0, 0]]\n", "reference_path"),
+    ("name: x\nstart_jitter_m: [-1, 0]\n", "start_jitter_m"),
+])
+def test_bad_file_names_the_field(tmp_path, text, field):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        load_scenario(path)
+    assert err.value.path == field
+    assert f"'{field}'" in str(err.value) and path in str(err.value)
+
+
+def test_unknown_name_is_refused():
+    with pytest.raises(ConfigError) as err:
+        load_scenario("nowhere-3")
+    assert err.value.path == "scenario"
+
+
+def test_file_equal_to_builtin_draws_the_same_pedestrians(tmp_path):
+    path = _write(tmp_path, "name: random-4\nrandom: {count: 4}\n")
+    a, b = load_scenario(path).instantiate(7), load_scenario("random-4").instantiate(7)
+    assert (a.starts_m == b.starts_m).all() and (a.velocities_mps == b.velocities_mps).all()
+
+
+def test_builtins_load():
+    for name in BUILTIN_SCENARIOS:
+        assert load_scenario(name).name == name
