@@ -1,0 +1,155 @@
+"""State-time obstacles (Section III-A): pedestrian discs moving along their predictions.
+
+The obstacle set is O = U_t (O_t, t) in X = R^2 x [0, T]. Pedestrian j's centre o_j(t) is stored on
+the planner's time grid t_k = k * dt_s (k = 0..K, relative to the planner's `now`), linear between
+grid steps and linearly extrapolated beyond the ends (the predictions are piecewise linear in time).
+A point (x, y, t) collides when ||p - o_j(t)|| < R with R = r + r_obs (robot + pedestrian radius).
+
+The inner loop of the planner is `segment_min_distance`: the minimum over a straight (x, y, t)
+segment of the distance to every pedestrian, vectorised over segments and pedestrians.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from common.messages import PedestrianPredictions
+
+_EPS = 1e-12
+
+
+def closest_on_relative_motion(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """min over u in [0, 1] of ||d0 + (d1 - d0) u|| (arrays (..., 2)) in closed form: the relative
+    position is linear in u, so ||.||^2 is a quadratic in u minimised at u* = -d0.e / e.e, clipped."""
+    # written per component: for these small arrays numpy's per-call overhead dominates, and
+    # plain ufuncs are cheaper than einsum/clip
+    d0, d1 = np.broadcast_arrays(d0, d1)
+    x0, y0 = d0[..., 0], d0[..., 1]
+    ex, ey = d1[..., 0] - x0, d1[..., 1] - y0
+    ee = ex * ex + ey * ey
+    u = -(x0 * ex + y0 * ey) / np.maximum(ee, _EPS)
+    u = np.minimum(np.maximum(u, 0.0), 1.0)
+    cx, cy = x0 + ex * u, y0 + ey * u
+    return np.sqrt(cx * cx + cy * cy)
+
+
+class StateTimeObstacles:
+    """Pedestrian discs on the planner's time grid.
+
+    positions_m: (n, K + 1, 2) centres at t_k = k * dt_s [s] (relative time); radius_m: R = r + r_obs.
+    """
+
+    def __init__(self, positions_m: np.ndarray, dt_s: float, radius_m: float):
+        pos = np.asarray(positions_m, dtype=float)
+        if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[1] < 2:
+            raise ValueError("positions_m must be (n, K + 1 >= 2, 2)")
+        self.positions_m = pos
+        self.dt_s = float(dt_s)
+        self.radius_m = float(radius_m)
+        # velocity of each grid step (n, K, 2): positions_at is then one gather and one multiply-add
+        self._step_velocity = np.diff(pos, axis=1) / self.dt_s
+        # constant-velocity predictions (the Kalman predictor's and the oracle's) need no gather:
+        # o(t) = o_0 + v t, exactly what the grid interpolation gives for them
+        v0 = self._step_velocity[:, :1, :]
+        self._cv_velocity = v0[:, 0, :] if np.allclose(self._step_velocity, v0, atol=1e-9) else None
+        self._cache: dict = {}
+
+    @classmethod
+    def from_predictions(cls, predictions: PedestrianPredictions | None, now_s: float, dt_s: float,
+                         steps: int, radius_m: float) -> "StateTimeObstacles":
+        """Re-sample predictions (by their stamp, `positions_at`) onto t_k = now_s + k dt_s."""
+        times = now_s + np.arange(steps + 1) * dt_s
+        if predictions is None or predictions.count == 0:
+            return cls(np.zeros((0, steps + 1, 2)), dt_s, radius_m)
+        return cls(predictions.positions_at(times), dt_s, radius_m)
+
+    @property
+    def count(self) -> int:
+        return int(self.positions_m.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.positions_m.shape[1] - 1)
+
+    def positions_at(self, t_s: np.ndarray) -> np.ndarray:
+        """Centres (n, *t.shape, 2) at relative times t [s]: linear in each grid step, linearly
+        extrapolated before 0 and after the last step."""
+        t = np.asarray(t_s, dtype=float)
+        if self._cv_velocity is not None:
+            shape = (self.count,) + t.shape + (2,)
+            return (self.positions_m[:, 0, :].reshape((self.count,) + (1,) * t.ndim + (2,))
+                    + self._cv_velocity.reshape((self.count,) + (1,) * t.ndim + (2,))
+                    * t[None, ..., None]).reshape(shape)
+        j0 = np.minimum(np.maximum(np.floor(t / self.dt_s).astype(np.intp), 0), self.steps - 1)
+        tau = (t - j0 * self.dt_s)[None, ..., None]
+        return self.positions_m[:, j0, :] + self._step_velocity[:, j0, :] * tau
+
+    def positions_at_cached(self, key, t_s: np.ndarray) -> np.ndarray:
+        """positions_at memoised under `key` (for check times that repeat within one iteration)."""
+        out = self._cache.get(key)
+        if out is None:
+            out = self._cache[key] = self.positions_at(t_s)
+        return out
+
+    # ---------------------------------------------------------------- points
+    def point_min_distance(self, xyt: np.ndarray) -> np.ndarray:
+        """Distance (S, n) [m] from points (S, 3) = (x, y, t) to each pedestrian centre at t."""
+        xyt = np.asarray(xyt, dtype=float).reshape(-1, 3)
+        o = self.positions_at(xyt[:, 2])                      # (n, S, 2)
+        d = xyt[None, :, :2] - o
+        return np.sqrt(np.einsum("nsi,nsi->sn", d, d))
+
+    def points_free(self, xyt: np.ndarray) -> np.ndarray:
+        """(S,) True where a point is collision-free (clearance >= R)."""
+        if self.count == 0:
+            return np.ones(np.asarray(xyt).reshape(-1, 3).shape[0], dtype=bool)
+        return np.all(self.point_min_distance(xyt) >= self.radius_m, axis=1)
+
+    # -------------------------------------------------------------- segments
+    def segment_min_distance(self, a: np.ndarray, b: np.ndarray, mode: str = "cv") -> np.ndarray:
+        """Minimum distance (M, n) [m] over straight state-time segments a -> b ((M, 3) each) to
+        each pedestrian, at every time the segment spans.
+
+        The segment is p(u) = a + (b - a) u, u in [0, 1], at time t(u) = t_a + (t_b - t_a) u.
+        mode 'cv': the pedestrian moves linearly from o(t_a) to o(t_b) over the segment (exact for
+        constant-velocity predictions); the relative position is linear in u, so the minimum is one
+        closed-form quadratic minimisation per (segment, pedestrian): O(M n).
+        mode 'piecewise': the segment is cut at every prediction step it spans; within each piece
+        both motions are linear, so each piece is the same closed form: exact for any piecewise
+        linear prediction, O(M n K).
+        A segment at one instant (t_a = t_b) is a line in the plane against static discs.
+        """
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
+        if self.count == 0:
+            return np.full((a.shape[0], 0), np.inf)
+        oa = self.positions_at(a[:, 2])                       # (n, M, 2)
+        ob = self.positions_at(b[:, 2])
+        d_cv = closest_on_relative_motion(a[None, :, :2] - oa, b[None, :, :2] - ob).T  # (M, n)
+        if mode == "cv":
+            return d_cv
+        if mode != "piecewise":
+            raise ValueError(f"unknown segment check mode {mode!r}")
+        t_lo = np.minimum(a[:, 2], b[:, 2])
+        t_hi = np.maximum(a[:, 2], b[:, 2])
+        first = np.where((a[:, 2] <= b[:, 2])[:, None], a, b)
+        last = np.where((a[:, 2] <= b[:, 2])[:, None], b, a)
+        span = t_hi - t_lo
+        grid = np.arange(self.steps + 1) * self.dt_s
+        # breakpoints per segment: its ends and every grid time inside (others clip onto the ends,
+        # giving zero-length pieces that are exact point checks)
+        bp = np.concatenate([t_lo[:, None], np.clip(grid[None, :], t_lo[:, None], t_hi[:, None]),
+                             t_hi[:, None]], axis=1)            # (M, K + 3)
+        u = (bp - t_lo[:, None]) / np.maximum(span, _EPS)[:, None]
+        p = first[:, None, :2] + (last[:, None, :2] - first[:, None, :2]) * u[..., None]  # (M, B, 2)
+        o = self.positions_at(bp)                             # (n, M, B, 2)
+        rel = p[None] - o
+        d = closest_on_relative_motion(rel[:, :, :-1], rel[:, :, 1:]).min(axis=2).T   # (M, n)
+        # an instantaneous segment has no time pieces: the cv form is exact for it
+        return np.where((span < 1e-9)[:, None], d_cv, d)
+
+    def segments_free(self, a: np.ndarray, b: np.ndarray, mode: str = "cv") -> np.ndarray:
+        """(M,) True where the segment a -> b keeps clearance >= R from every pedestrian."""
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        if self.count == 0:
+            return np.ones(a.shape[0], dtype=bool)
+        return np.all(self.segment_min_distance(a, b, mode) >= self.radius_m, axis=1)
