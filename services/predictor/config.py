@@ -30,7 +30,10 @@ class PredictorConfig:
     initial_velocity_std_mps: float = bounded(2.0, 0.01, 20.0)  # velocity prior of a new track
     track_timeout_s: float = bounded(1.0, 0.01, 60.0)       # delete a track undetected this long
     # association of detections without ids (-1): gated nearest neighbour on the innovation
-    gate_mahalanobis2: float = bounded(16.0, 0.1, 1e4)      # d^T S^-1 d; chi^2(2) 16 ~ 99.97 %
+    # d^T S^-1 d is chi^2(2): P(> g) = exp(-g / 2). 30 misses 3e-7 of true pairs (16 missed
+    # 3e-4: spurious tracks in a crowd at 20 Hz) and still refuses a pedestrian 1 m away from a
+    # settled track (S^1/2 ~ 0.06 m: d^T S^-1 d ~ 280)
+    gate_mahalanobis2: float = bounded(30.0, 0.1, 1e4)
     gate_max_m: float = bounded(2.0, 0.01, 100.0)           # and never farther than this
     # a detection with a known id this far from its track's prediction restarts the track
     id_jump_m: float = bounded(2.0, 0.01, 1000.0)

@@ -7,7 +7,7 @@ measurement_std_m: 0.05        # detection noise std per axis [m] (EXPERIMENTS.m
 accel_psd_m2ps3: 0.02          # white acceleration noise power spectral density q [m^2/s^3]
 initial_velocity_std_mps: 2.0  # velocity prior std of a new track [m/s]
 track_timeout_s: 1.0           # delete a track not detected for this long [s]
-gate_mahalanobis2: 16.0        # gate for id-less detections: squared Mahalanobis distance ...
+gate_mahalanobis2: 30.0        # gate for id-less detections: squared Mahalanobis distance ...
 gate_max_m: 2.0                # ... and Euclidean distance to the predicted position [m]
 id_jump_m: 2.0                 # a detection with a known id this far away restarts its track [m]
 anonymous_id_base: 1000000     # first id of tracks started from id-less detections
