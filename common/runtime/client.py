@@ -1,0 +1,109 @@
+"""A plain Zenoh client for tools and tests: open a session, publish encoded messages, receive
+decoded ones, on keys relative to a namespace. Keeps zenoh inside common/runtime/.
+
+    with Client(SessionOptions(connect=("tcp/127.0.0.1:7451",)), "gmpcc") as c:
+        publish = c.publisher(keys.PEDS_DETECTIONS)
+        publish(PedestrianDetections(...))
+        inbox = c.subscribe(keys.ROBOT_STATE)
+        for msg in inbox.take(timeout_s=1.0): ...
+
+Receiving goes through `Tap` (the callback stores bytes; decoding happens in the caller's
+thread), publishing through one declared publisher per key.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any, Callable
+
+import zenoh
+
+from common import codec, keys
+from common.runtime.session import SessionOptions, open_session
+from common.runtime.tap import Tap
+
+
+class Inbox:
+    """Messages arriving on one key, decoded with the key's type (or `msg_type`).
+
+    `take(timeout_s)` returns the valid messages since the last call (waiting up to timeout_s
+    for the first arrival); refused payloads are counted in `rejected` with the last reason.
+    """
+
+    def __init__(self, tap: Tap, msg_type: type | None):
+        self._tap = tap
+        self.msg_type = msg_type
+        self.received = 0
+        self.rejected = 0
+        self.last_error = ""
+
+    def take(self, timeout_s: float = 0.0) -> list:
+        out = []
+        for _key, payload, _t in self._tap.take(timeout_s):
+            try:
+                out.append(codec.decode(payload, expected=self.msg_type))
+                self.received += 1
+            except codec.DecodeError as exc:
+                self.rejected += 1
+                self.last_error = str(exc)
+        return out
+
+    def close(self) -> None:
+        self._tap.close()
+
+
+class Client:
+    """An open session bound to a namespace; a context manager that closes everything."""
+
+    def __init__(self, opts: SessionOptions | argparse.Namespace,
+                 namespace: str = keys.DEFAULT_NAMESPACE):
+        self.namespace = namespace
+        self._session = open_session(opts)
+        self._publishers: dict[str, Any] = {}
+        self._inboxes: list[Inbox] = []
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _publisher(self, relative_key: str):
+        pub = self._publishers.get(relative_key)
+        if pub is None:
+            pub = self._session.declare_publisher(keys.key(self.namespace, relative_key))
+            self._publishers[relative_key] = pub
+        return pub
+
+    def publisher(self, relative_key: str) -> Callable[[Any], None]:
+        """A function that encodes a message and publishes it on the key."""
+        pub = self._publisher(relative_key)
+        return lambda msg: pub.put(codec.encode(msg))
+
+    def put_raw(self, relative_key: str, payload: bytes) -> None:
+        """Publish raw bytes (tests of malformed input)."""
+        self._publisher(relative_key).put(payload)
+
+    def subscribe(self, relative_key: str, msg_type: type | None = None) -> Inbox:
+        """An inbox of the key's messages, decoded as `msg_type` (default: the key's type)."""
+        tap = Tap(self._session, keys.key(self.namespace, relative_key))
+        inbox = Inbox(tap, msg_type or keys.type_for(relative_key))
+        self._inboxes.append(inbox)
+        return inbox
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for inbox in self._inboxes:
+            try:
+                inbox.close()
+            except zenoh.ZError:
+                pass
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass
+        self._inboxes.clear()
+        self._publishers.clear()
+        self._session.close()
+        self._session = None
