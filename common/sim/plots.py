@@ -127,9 +127,17 @@ def plot_run(result, path: str | Path, title: str | None = None, snapshot_every_
     if rec.first_collision_s is not None:
         k = int(np.searchsorted(t, rec.first_collision_s))
         ax.plot(*robot[min(k, len(robot) - 1)], "rx", ms=12, mew=2, label="first collision")
-    for stamp, plan in result.plans:
+    for i, (stamp, plan) in enumerate(result.plans):
         states = np.asarray(plan.states)
-        ax.plot(states[:, 0], states[:, 1], "-", color="tab:red", lw=0.5, alpha=0.5)
+        ax.plot(states[:, 0], states[:, 1], "-", color="tab:red", lw=0.6, alpha=0.6,
+                label="MPCC plans" if i == 0 else None)
+    first = True
+    for stamp, g in result.guidance:
+        if 0 <= g.selected < g.count:
+            sel = np.asarray(g.positions_m[g.selected])
+            ax.plot(sel[:, 0], sel[:, 1], "--", color="tab:orange", lw=0.6, alpha=0.7,
+                    label="selected guidance" if first else None)
+            first = False
     fig.colorbar(line, ax=ax, label="time [s]", pad=0.01)
     xs = np.concatenate([robot[:, 0], peds[..., 0].ravel(), wp[:, 0]])
     ax.set_xlim(min(-1.0, xs.min() - 1), max(wp[:, 0].max() + 2, robot[:, 0].max() + 1))
