@@ -1,0 +1,101 @@
+"""Configuration of the MPCC (Table I of the paper as defaults; units in the field names).
+
+Loaded with `common.config.load` / `load_yaml`, so a bad value is refused at start with a
+`ConfigError` naming the field (`weights.contour`). The default file is `services/mpcc/mpcc.yaml`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.config import ConfigError, bounded, choice, load, load_yaml
+
+DEFAULT_CONFIG_PATH = Path(__file__).with_name("mpcc.yaml")
+
+SOLVERS = ("rti", "sqp", "ipopt")
+COLLISION_MODES = ("linearised", "nonconvex")
+
+
+@dataclass(frozen=True)
+class MpccWeights:
+    """Cost weights of J_local = sum_k w_c e_c^2 + w_l e_l^2 + w_v (v_k - vbar_k)^2 + w_a a_k^2 + w_w omega_k^2
+    (paper Eq. in Sec. IV, Table I). Dimensionless relative weights on errors in m, m/s, m/s^2, rad/s."""
+
+    contour: float = bounded(0.01, 0.0, 1e6)            # w_c for LMPCC (following the reference path) [1/m^2]
+    contour_guidance: float = bounded(0.5, 0.0, 1e6)    # w_c when following a guidance trajectory [1/m^2]
+    lag: float = bounded(0.01, 0.0, 1e6)                # w_l [1/m^2]
+    velocity: float = bounded(0.3, 0.0, 1e6)            # w_v [s^2/m^2]
+    acceleration: float = bounded(0.05, 0.0, 1e6)       # w_a [s^4/m^2]
+    angular_velocity: float = bounded(0.05, 0.0, 1e6)   # w_omega [s^2/rad^2]
+
+
+@dataclass(frozen=True)
+class SlackConfig:
+    """Exact (L1) penalties of the soft constraints: a slack costs `linear * s + quadratic * s^2`.
+    The L1 term larger than any multiplier the cost can produce keeps the constraint exact
+    whenever it can be met ("effectively hard")."""
+
+    road_linear: float = bounded(100.0, 0.0, 1e8)          # per metre of road-bound violation
+    road_quadratic: float = bounded(10.0, 1e-6, 1e8)       # per m^2
+    collision_linear: float = bounded(1000.0, 0.0, 1e8)    # per metre of collision-constraint violation
+    collision_quadratic: float = bounded(100.0, 1e-6, 1e8)  # per m^2
+
+
+@dataclass(frozen=True)
+class SplineConfig:
+    """The contouring path as a C1 piecewise-cubic Hermite spline in arc length s over a window
+    [s_robot - back_m, s_robot - back_m + segments * segment_length_m], re-fitted every update."""
+
+    segments: int = bounded(8, 1, 64)
+    segment_length_m: float = bounded(1.0, 0.05, 20.0)
+    back_m: float = bounded(0.5, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class MpccConfig:
+    """The MPCC of Sec. IV: horizon, weights, constraints, solver and the safety behaviours."""
+
+    horizon_steps: int = bounded(40, 2, 400)            # N_MPCC
+    dt_s: float = bounded(0.05, 0.005, 1.0)             # h
+    rate_hz: float = bounded(20.0, 0.1, 1000.0)         # node update rate
+    max_pedestrians: int = bounded(16, 0, 64)           # nearest by predicted distance; the rest dropped
+    collision: str = choice("linearised", COLLISION_MODES)  # paper's half-space, or ||p - o|| >= r + r_obs
+    solver: str = choice("rti", SOLVERS)                 # rti: one Gauss-Newton SQP step per update (hpipm)
+    sqp_max_iterations: int = bounded(10, 1, 200)       # for solver 'sqp'
+    sqp_tolerance: float = bounded(1e-6, 1e-12, 1.0)    # max |step| [m, rad, m/s] to stop SQP
+    qp_max_iterations: int = bounded(50, 5, 1000)       # hpipm interior-point iterations
+    regularisation: float = bounded(1e-6, 0.0, 1.0)     # added to the Gauss-Newton Hessian diagonal
+    weights: MpccWeights = field(default_factory=MpccWeights)
+    slack: SlackConfig = field(default_factory=SlackConfig)
+    spline: SplineConfig = field(default_factory=SplineConfig)
+    guidance_max_age_s: float = bounded(0.5, 0.0, 60.0)       # older guidance -> LMPCC
+    predictions_max_age_s: float = bounded(0.5, 0.0, 60.0)    # older (or lost) -> pedestrians unknown
+    predictions_forget_age_s: float = bounded(2.0, 0.0, 600.0)  # older predictions are not used at all
+    unknown_speed_mps: float = bounded(0.5, 0.0, 20.0)        # speed cap while pedestrians are unknown
+    collision_tolerance_m: float = bounded(0.02, 0.0, 1.0)    # check of a plan against the predictions
+    command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
+    init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID
+
+    def validate(self, prefix: str) -> None:
+        p = f"{prefix}." if prefix else ""
+        reach = self.spline.segments * self.spline.segment_length_m - self.spline.back_m
+        if reach <= 0:
+            raise ConfigError(f"{p}spline.segments", "the spline window must reach ahead of the robot")
+        if self.predictions_forget_age_s < self.predictions_max_age_s:
+            raise ConfigError(f"{p}predictions_forget_age_s", "must not be below predictions_max_age_s")
+
+
+def load_config(path: str | Path | None = None, **overrides) -> MpccConfig:
+    """Load the MPCC config from `path` (default: services/mpcc/mpcc.yaml), top-level keys
+    overridden by `overrides` (e.g. solver='ipopt'). Raises ConfigError naming a bad field."""
+    import yaml
+
+    path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    if not overrides:
+        return load_yaml(MpccConfig, path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise ConfigError("", f"cannot read: {exc.strerror}", str(path)) from None
+    data = {**data, **overrides}
+    return load(MpccConfig, data)

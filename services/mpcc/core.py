@@ -1,0 +1,403 @@
+"""The MPCC planner core (paper Sec. IV): one `step` per control update, no transport inside.
+
+`Mpcc(config, world).step(state, predictions, path, guidance, now_s) -> MpccResult`
+
+- LMPCC (no usable guidance): contouring + lag to the reference path (w_c = 0.01), velocity
+  tracking to the path's preferred speed.
+- Guidance-MPCC (guidance given, not older than `guidance_max_age_s`): contouring to the selected
+  guidance trajectory (w_c = 0.5), velocity tracking to the guidance speed at t = now + k h; the
+  solver is initialised from the guidance trajectory the first time it is used and whenever the
+  selected guidance ID changes (otherwise from the shifted previous solution, which already lies
+  in the same homotopy class and is a better linearisation point).
+- Collision constraints (paper Eq. 4): A = (o_k - pbar_k)/||o_k - pbar_k||,
+  b = A^T (o_k - A (r + r_obs)), A^T p_k <= b with pbar_k the shifted previous plan; the nearest
+  `max_pedestrians` pedestrians by predicted distance; unused slots are dummies (A = 0).
+- Road: n_k^T p_k within +-(road_width/2 - r) of the reference path, linearised at pbar_k.
+- Safety: a failed solve, a non-finite or infeasible plan is never sent; the robot brakes along
+  the last feasible plan (curvature kept, deceleration `robot.brake_accel_mps2`). Predictions older
+  than `predictions_max_age_s`, or lost after having been present, cap the speed at
+  `unknown_speed_mps`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.config import WorldConfig
+from common.geometry import Polyline
+from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
+                             RobotState, VelocityCommand)
+from services.mpcc.config import MpccConfig
+from services.mpcc.model import NX, PathWindow, project_points, rollout
+from services.mpcc.solver import NU, OcpProblem, make_solver
+
+_ABSURD = 1e4  # a warm-start value beyond this (m, rad, m/s) is garbage: re-initialise
+
+
+@dataclass
+class MpccResult:
+    """One update: the command to send, the plan (sent on mpcc/plan), the outcome."""
+
+    command: VelocityCommand
+    plan: MpccPlan
+    status: str                 # 'ok', 'escape', or 'braking:<reason>'
+    method: str                 # 'guidance' | 'lmpcc'
+    compute_ms: float           # whole update: parameters, solve, checks
+    extra: dict = field(default_factory=dict)   # diagnostics: solve_ms, iterations, ages, ...
+
+
+@dataclass
+class _LastPlan:
+    stamp_s: float
+    states: np.ndarray   # (N+1, 5)
+    inputs: np.ndarray   # (N, 2)
+
+
+class Mpcc:
+    """Model predictive contouring control of the unicycle among predicted pedestrians."""
+
+    def __init__(self, config: MpccConfig, world: WorldConfig):
+        self.config = config
+        self.world = world
+        self.robot = world.robot
+        self.h = config.dt_s
+        self.N = config.horizon_steps
+        self.problem = OcpProblem(config, self.h)
+        self.layout = self.problem.L
+        self.solver = make_solver(self.problem, config)
+        self._ref_cache: tuple | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state of a run
+    def reset(self) -> None:
+        """Forget everything of the previous run (warm start, last plan, guidance, predictions)."""
+        self._warm: np.ndarray | None = None     # previous solution w (solver layout)
+        self._warm_stamp: float | None = None
+        self._last_plan: _LastPlan | None = None
+        self._guidance_id: int | None = None
+        self._had_predictions = False
+        self._last_predictions: PedestrianPredictions | None = None
+        self._seq = 0
+
+    def set_warm_start(self, states: np.ndarray, inputs: np.ndarray, stamp_s: float) -> None:
+        """Impose a warm start (states (N+1, 5), inputs (N, 2 or 4)): for tests and tools.
+        Garbage (NaN, huge values) is accepted here and handled by `step`."""
+        inputs = np.asarray(inputs, float)
+        if inputs.shape[1] == 2:
+            inputs = np.hstack([inputs, np.zeros((inputs.shape[0], NU - 2))])
+        self._warm = self.layout.join(np.asarray(states, float), inputs)
+        self._warm_stamp = float(stamp_s)
+
+    # ------------------------------------------------------------------ the update
+    def step(self, state: RobotState, predictions: PedestrianPredictions | None, path: ReferencePath,
+             guidance: GuidanceTrajectories | None, now_s: float) -> MpccResult:
+        t0 = time.perf_counter()
+        c, N, h = self.config, self.N, self.h
+        extra: dict = {}
+        ref = self._reference(path)
+        # ---------------- method: guidance if usable
+        method, g_path, g_speed, g_id = "lmpcc", None, None, -1
+        g_age = -1.0
+        if guidance is not None:
+            g_age = float(now_s - guidance.stamp_s)
+            usable = (0 <= guidance.selected < guidance.count and g_age <= c.guidance_max_age_s
+                      and g_age >= -1.0)
+            if usable:
+                g_path, g_speed, g_times = self._guidance_path(guidance, now_s)
+                if g_path is not None:
+                    method = "guidance"
+                    g_id = int(guidance.ids[guidance.selected])
+        extra["guidance_age_s"] = g_age
+        # ---------------- pedestrians
+        peds, ped_r, unknown, p_age = self._pedestrians(predictions, now_s)
+        extra["predictions_age_s"] = p_age
+        extra["peds_unknown"] = unknown
+        x_meas = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps], float)
+        if not np.all(np.isfinite(x_meas)):
+            return self._finish(self._braking(None, now_s, "bad-state", method, g_id), t0, extra)
+        # ---------------- contouring path and the robot's progress on it
+        cpath = g_path if method == "guidance" else ref
+        s0 = float(cpath.project(x_meas[:2]))
+        # ---------------- warm start
+        new_id = method == "guidance" and g_id != self._guidance_id
+        w0, init = self._initial_guess(x_meas, s0, now_s, cpath, method, guidance if new_id else None,
+                                       g_speed, path.v_ref_mps)
+        self._guidance_id = g_id if method == "guidance" else None
+        extra["init"] = init
+        states0, inputs0 = self.layout.split(w0)
+        x0 = states0[0].copy()
+        # ---------------- parameters
+        p = np.zeros(self.layout.np)
+        S = self.layout.p_slices
+        wts = c.weights
+        p[S["weights"]] = [wts.contour_guidance if method == "guidance" else wts.contour,
+                           wts.lag, wts.velocity, wts.acceleration, wts.angular_velocity]
+        win = PathWindow(cpath, s0, c.spline.segments, c.spline.segment_length_m, c.spline.back_m)
+        p[S["s_start"]] = win.s_start_m
+        p[S["knots_p"]] = win.knots_p.ravel()  # [x0, y0, x1, y1, ...]: reshape(2, M+1).T in CasADi
+        p[S["knots_t"]] = win.knots_t.ravel()
+        times = now_s + h * np.arange(N + 1)
+        if method == "guidance":
+            v_ref = g_speed(times)
+        else:
+            v_ref = np.full(N + 1, float(path.v_ref_mps))
+        v_cap = self.robot.v_max_mps
+        if unknown:
+            v_cap = min(v_cap, c.unknown_speed_mps)
+            v_ref = np.minimum(v_ref, c.unknown_speed_mps)
+        p[S["v_ref"]] = v_ref
+        pbar = states0[1:, :2]                                     # shifted previous plan, k = 1..N
+        _, foot, tang = project_points(ref, pbar)
+        nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
+        half = 0.5 * float(path.road_width_m) - self.robot.radius_m
+        centre = np.einsum("kd,kd->k", nrm, foot)
+        p[S["road_n"]] = nrm.ravel()
+        p[S["road_lo"]] = centre - half
+        p[S["road_hi"]] = centre + half
+        used = self._collision_params(p, peds, ped_r, pbar, x0)
+        extra["n_peds"] = int(used)
+        kk = np.arange(N + 1)
+        v0 = x0[3]
+        v_lo = np.minimum(self.robot.v_min_mps, v0 + self.robot.accel_max_mps2 * h * kk)
+        v_hi = np.maximum(v_cap, v0 + self.robot.accel_min_mps2 * h * kk)
+        lbw, ubw = self.problem.bounds(x0, v_lo, v_hi, self.robot)
+        # ---------------- solve
+        out = self.solver.solve(w0, p, lbw, ubw)
+        extra["solve_ms"] = out.solve_ms
+        extra["iterations"] = out.iterations
+        extra["solver_status"] = out.status
+        if not out.ok:
+            self._warm = None
+            return self._finish(self._braking(x0, now_s, out.status, method, g_id), t0, extra)
+        # ---------------- check: roll the inputs out through the model, test limits and clearance
+        states, inputs = self.layout.split(out.w)
+        u = inputs[:, :2]
+        if not (np.all(np.isfinite(out.w)) and np.all(np.abs(out.w) < _ABSURD)):
+            self._warm = None
+            return self._finish(self._braking(x0, now_s, "non-finite", method, g_id), t0, extra)
+        u = np.column_stack([np.clip(u[:, 0], self.robot.accel_min_mps2, self.robot.accel_max_mps2),
+                             np.clip(u[:, 1], -self.robot.omega_max_radps, self.robot.omega_max_radps)])
+        plan_states = rollout(x0, u, h)
+        status = "ok"
+        if peds is not None and peds.shape[0] > 0:
+            d_need = self.robot.radius_m + ped_r
+            dist = np.linalg.norm(plan_states[None, :, :2] - peds, axis=2)   # (n, N+1)
+            viol = np.max(d_need - dist, axis=0)                              # (N+1,)
+            extra["min_predicted_clearance_m"] = float(-np.max(viol))
+            tol = c.collision_tolerance_m
+            if np.max(viol[1:]) > tol:
+                # Already inside the margin now: accept a plan that does not get worse and
+                # leaves it by the end of the horizon (an escape); otherwise refuse it.
+                escaping = viol[0] > tol and np.all(viol[1:] <= viol[0] + tol) and viol[-1] <= tol
+                if not escaping:
+                    self._warm = None
+                    return self._finish(self._braking(x0, now_s, "infeasible", method, g_id), t0, extra)
+                status = "escape"
+        if out.status == "qp-max-iter":
+            extra["qp_note"] = "qp-max-iter"
+        self._warm = out.w.copy()
+        self._warm_stamp = now_s
+        self._last_plan = _LastPlan(now_s, plan_states, u)
+        self._seq += 1
+        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(plan_states[1, 3]), omega_radps=float(u[0, 1]),
+                              accel_mps2=float(u[0, 0]), valid_for_s=c.command_valid_for_s, seq=self._seq,
+                              status=status)
+        plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=plan_states,
+                        inputs=u, guidance_id=g_id, solve_ms=out.solve_ms)
+        return self._finish(MpccResult(cmd, plan, status, method, 0.0), t0, extra)
+
+    # ------------------------------------------------------------------ helpers
+    def _finish(self, result: MpccResult, t0: float, extra: dict) -> MpccResult:
+        result.compute_ms = (time.perf_counter() - t0) * 1e3
+        result.extra = {**extra, **result.extra, "method": result.method, "status": result.status,
+                        "compute_ms": result.compute_ms}
+        return result
+
+    def _reference(self, path: ReferencePath) -> Polyline:
+        key = (id(path), path.stamp_s, path.waypoints_m.shape)
+        if self._ref_cache is None or self._ref_cache[0] != key:
+            self._ref_cache = (key, Polyline(path.waypoints_m))
+        return self._ref_cache[1]
+
+    def _guidance_path(self, g: GuidanceTrajectories, now_s: float):
+        """The selected guidance trajectory from now on as a polyline, and its speed vs time."""
+        pos = g.positions_m[g.selected]
+        vel = g.velocities_mps[g.selected]
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))) or pos.shape[0] < 2:
+            return None, None, None
+        t = g.stamp_s + g.dt_s * np.arange(pos.shape[0])
+        j0 = int(np.clip(math.floor((now_s - g.stamp_s) / g.dt_s), 0, pos.shape[0] - 2))
+        try:
+            poly = Polyline(pos[j0:])
+        except ValueError:
+            return None, None, None     # a standing guidance: no path to contour
+        if poly.length_m < 0.05:
+            return None, None, None
+        speed = np.linalg.norm(vel, axis=1)
+
+        def speed_at(times):
+            return np.interp(times, t, speed)   # held at the ends
+
+        return poly, speed_at, t
+
+    def _pedestrians(self, pred: PedestrianPredictions | None, now_s: float):
+        """Predicted positions (n, N+1, 2) at now + k h, radius, unknown flag, age."""
+        c = self.config
+        if pred is not None:
+            self._had_predictions = True
+            self._last_predictions = pred
+        pred = self._last_predictions
+        if pred is None:
+            return None, self.world.pedestrian_radius_m, False, -1.0
+        age = float(now_s - pred.stamp_s)
+        unknown = age > c.predictions_max_age_s
+        radius = float(pred.radius_m) if math.isfinite(pred.radius_m) else self.world.pedestrian_radius_m
+        if age > c.predictions_forget_age_s or pred.count == 0:
+            return None, radius, unknown, age
+        pos = pred.positions_at(now_s + self.h * np.arange(self.N + 1))
+        ok = np.all(np.isfinite(pos.reshape(pos.shape[0], -1)), axis=1)
+        return pos[ok], radius, unknown, age
+
+    def _collision_params(self, p, peds, ped_r, pbar, x0) -> int:
+        """Fill A, b of Eq. (4) per stage for the nearest pedestrians; dummies elsewhere."""
+        L, S = self.layout, self.layout.p_slices
+        n_slots, N = L.n_peds, self.N
+        a = np.zeros((N, n_slots, 2))
+        b = np.ones((N, n_slots))
+        if L.nonconvex:
+            a[:] = x0[:2] + 1e3         # far-away dummies, distance form stays well scaled
+            b[:] = self.robot.radius_m + ped_r
+        used = 0
+        if peds is not None and peds.shape[0] > 0 and n_slots > 0:
+            o = peds[:, 1:, :]                                       # (n, N, 2) at k = 1..N
+            d_pred = np.min(np.linalg.norm(o - pbar[None], axis=2), axis=1)
+            order = np.argsort(d_pred)[:n_slots]
+            used = order.size
+            o = o[order]                                             # (m, N, 2)
+            d = self.robot.radius_m + ped_r
+            if L.nonconvex:
+                a[:, :used, :] = np.transpose(o, (1, 0, 2))
+                b[:, :used] = d
+            else:
+                diff = o - pbar[None]
+                nrm = np.linalg.norm(diff, axis=2, keepdims=True)
+                # coincident points: push along the direction from the robot's position now
+                alt = o - x0[None, None, :2]
+                alt_n = np.linalg.norm(alt, axis=2, keepdims=True)
+                heading = np.array([math.cos(x0[2]), math.sin(x0[2])])
+                A = np.where(nrm > 1e-6, diff / np.maximum(nrm, 1e-12),
+                             np.where(alt_n > 1e-6, alt / np.maximum(alt_n, 1e-12), heading))
+                bb = np.einsum("mkd,mkd->mk", A, o) - d              # A^T (o - A d) = A^T o - d
+                a[:, :used, :] = np.transpose(A, (1, 0, 2))
+                b[:, :used] = bb.T
+        p[S["ped_a"]] = a.ravel()
+        p[S["ped_b"]] = b.ravel()
+        return used
+
+    def _initial_guess(self, x_meas, s0, now_s, cpath, method, new_guidance, g_speed, v_ref):
+        """w0: the shifted previous solution, or (new guidance ID) the guidance trajectory, or a
+        path-following ramp to the reference speed (cold start, garbage warm start)."""
+        N, h = self.N, self.h
+        L = self.layout
+        if new_guidance is not None and self.config.init_from_guidance:
+            return self._guess_from_guidance(x_meas, s0, now_s, new_guidance, cpath), "guidance"
+        w = self._warm
+        if w is not None and self._warm_stamp is not None:
+            shift = int(round((now_s - self._warm_stamp) / h))
+            if 0 <= shift <= N // 2 and np.all(np.isfinite(w)) and np.all(np.abs(w) < _ABSURD):
+                states, inputs = L.split(w)
+                if shift > 0:
+                    extra_u = np.repeat(inputs[-1:], shift, axis=0)
+                    inputs = np.vstack([inputs[shift:], extra_u])
+                    tail = rollout(states[-1], extra_u[:, :2], h)[1:]
+                    states = np.vstack([states[shift:], tail])
+                psi = x_meas[2] + 2 * math.pi * round((states[0, 2] - x_meas[2]) / (2 * math.pi))
+                states = states.copy()
+                states[:, 4] = s0 + (states[:, 4] - states[0, 4])
+                states[0, :4] = [x_meas[0], x_meas[1], psi, x_meas[3]]
+                inputs[:, 2:] = 0.0
+                return L.join(states, inputs), "shifted"
+            init = "reset-garbage" if not (np.all(np.isfinite(w)) and np.all(np.abs(w) < _ABSURD)) else "cold"
+        else:
+            init = "cold"
+        return self._guess_along_path(x_meas, s0, cpath, v_ref), init
+
+    def _guess_along_path(self, x_meas, s0, cpath, v_ref) -> np.ndarray:
+        N, h, r = self.N, self.h, self.robot
+        v = np.empty(N + 1)
+        v[0] = x_meas[3]
+        for k in range(N):
+            v[k + 1] = np.clip(v_ref, v[k] + r.accel_min_mps2 * h, v[k] + r.accel_max_mps2 * h)
+        s = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * h)])
+        pos = cpath.point(s)
+        tan = cpath.tangent(s)
+        psi = np.unwrap(np.arctan2(tan[:, 1], tan[:, 0]))
+        psi = psi + 2 * math.pi * round((x_meas[2] - psi[0]) / (2 * math.pi))
+        states = np.column_stack([pos, psi, v, s])
+        states[0, :4] = x_meas
+        inputs = np.zeros((N, NU))
+        inputs[:, 0] = np.diff(v) / h
+        inputs[:, 1] = np.clip(np.diff(states[:, 2]) / h, -r.omega_max_radps, r.omega_max_radps)
+        return self.layout.join(states, inputs)
+
+    def _guess_from_guidance(self, x_meas, s0, now_s, g: GuidanceTrajectories, cpath) -> np.ndarray:
+        """The paper's initialisation: states sampled from the guidance trajectory at now + k h."""
+        N, h, r = self.N, self.h, self.robot
+        pos_g, vel_g = g.positions_m[g.selected], g.velocities_mps[g.selected]
+        tg = g.stamp_s + g.dt_s * np.arange(pos_g.shape[0])
+        times = now_s + h * np.arange(N + 1)
+        pos = np.column_stack([np.interp(times, tg, pos_g[:, 0]), np.interp(times, tg, pos_g[:, 1])])
+        vel = np.column_stack([np.interp(times, tg, vel_g[:, 0]), np.interp(times, tg, vel_g[:, 1])])
+        v = np.clip(np.linalg.norm(vel, axis=1), r.v_min_mps, r.v_max_mps)
+        psi = np.unwrap(np.where(v > 1e-3, np.arctan2(vel[:, 1], vel[:, 0]), x_meas[2]))
+        psi = psi + 2 * math.pi * round((x_meas[2] - psi[0]) / (2 * math.pi))
+        s = s0 + np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+        states = np.column_stack([pos, psi, v, s])
+        states[0, :4] = x_meas
+        inputs = np.zeros((N, NU))
+        inputs[:, 0] = np.clip(np.diff(v) / h, r.accel_min_mps2, r.accel_max_mps2)
+        inputs[:, 1] = np.clip(np.diff(psi) / h, -r.omega_max_radps, r.omega_max_radps)
+        return self.layout.join(states, inputs)
+
+    def _braking(self, x0, now_s, reason, method, g_id) -> MpccResult:
+        """Brake along the last feasible plan: keep its curvature, decelerate at brake_accel."""
+        N, h, r = self.N, self.h, self.robot
+        status = f"braking:{reason}"
+        if x0 is None or not np.all(np.isfinite(x0)):
+            v0 = 0.0
+            states = np.zeros((N + 1, NX))
+            inputs = np.zeros((N, 2))
+            cmd = VelocityCommand(stamp_s=now_s, v_mps=0.0, omega_radps=0.0, accel_mps2=float(r.brake_accel_mps2),
+                                  valid_for_s=self.config.command_valid_for_s, seq=self._seq + 1, status=status)
+            self._seq += 1
+            plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=states, inputs=inputs,
+                            guidance_id=g_id, solve_ms=0.0)
+            return MpccResult(cmd, plan, status, method, 0.0)
+        v0 = max(float(x0[3]), 0.0)
+        last = self._last_plan
+        inputs = np.zeros((N, 2))
+        v = v0
+        for k in range(N):
+            a = max(r.brake_accel_mps2, -v / h)
+            omega = 0.0
+            if last is not None:
+                j = int(round((now_s + k * h - last.stamp_s) / h))
+                if 0 <= j < last.inputs.shape[0]:
+                    vj = max(float(last.states[j, 3]), 0.1)
+                    kappa = float(last.inputs[j, 1]) / vj
+                    omega = float(np.clip(kappa * v, -r.omega_max_radps, r.omega_max_radps))
+            inputs[k] = [a, omega]
+            v = max(v + a * h, 0.0)
+        x_start = np.array([x0[0], x0[1], x0[2], v0, x0[4]])
+        states = rollout(x_start, inputs, h)
+        states[:, 3] = np.maximum(states[:, 3], 0.0)
+        self._seq += 1
+        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(states[1, 3]), omega_radps=float(inputs[0, 1]),
+                              accel_mps2=float(inputs[0, 0]), valid_for_s=self.config.command_valid_for_s,
+                              seq=self._seq, status=status)
+        plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=states, inputs=inputs,
+                        guidance_id=g_id, solve_ms=0.0)
+        return MpccResult(cmd, plan, status, method, 0.0)

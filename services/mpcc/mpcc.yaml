@@ -1,0 +1,34 @@
+# MPCC (services/mpcc): defaults of the paper's Table I; units in comments.
+horizon_steps: 40            # N_MPCC [steps]
+dt_s: 0.05                   # h [s]
+rate_hz: 20.0                # node update rate [Hz]
+max_pedestrians: 16          # nearest pedestrians by predicted distance; unused slots are dummies
+collision: linearised        # linearised (paper, A^T p <= b) | nonconvex (||p - o|| >= r + r_obs, LMPCC baseline of [Brito 2019])
+solver: rti                  # rti (Gauss-Newton real-time iteration, hpipm) | sqp (Gauss-Newton SQP, hpipm) | ipopt (reference)
+sqp_max_iterations: 10       # solver sqp only
+sqp_tolerance: 1.0e-6        # solver sqp: stop when max |step| below [m, rad, m/s]
+qp_max_iterations: 50        # hpipm interior-point iterations per QP
+regularisation: 1.0e-6       # added to the Gauss-Newton Hessian diagonal [-]
+weights:                     # Table I (relative weights; errors in m, m/s, m/s^2, rad/s)
+  contour: 0.01              # LMPCC contouring [1/m^2]
+  contour_guidance: 0.5      # contouring when following a guidance trajectory [1/m^2]
+  lag: 0.01                  # lag [1/m^2]
+  velocity: 0.3              # velocity tracking [s^2/m^2]
+  acceleration: 0.05         # [s^4/m^2]
+  angular_velocity: 0.05     # [s^2/rad^2]
+slack:                       # soft constraints: cost = linear * s + quadratic * s^2
+  road_linear: 100.0         # [1/m]
+  road_quadratic: 10.0       # [1/m^2]
+  collision_linear: 1000.0   # [1/m]   (exact penalty: collision constraints stay hard when they can be met)
+  collision_quadratic: 100.0 # [1/m^2]
+spline:                      # contouring path: C1 cubic Hermite segments in arc length s, re-fitted each update
+  segments: 8                # [-]
+  segment_length_m: 1.0      # [m]
+  back_m: 0.5                # window starts this far behind the robot [m]
+guidance_max_age_s: 0.5      # older guidance -> LMPCC on the reference path [s]
+predictions_max_age_s: 0.5   # older or lost predictions -> pedestrians unknown, reduced speed [s]
+predictions_forget_age_s: 2.0  # predictions older than this are not used for constraints at all [s]
+unknown_speed_mps: 0.5       # speed cap while pedestrians are unknown [m/s]
+collision_tolerance_m: 0.02  # a plan closer than r + r_obs - this to a predicted pedestrian is refused [m]
+command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]
+init_from_guidance: true     # initialise the solver from the guidance trajectory when its selected ID changes
