@@ -37,6 +37,9 @@ class RobotBridgeConfig:
     start_v_mps: float = bounded(0.0, 0.0, 20.0)
     # the mission, published on path/reference every path_period_s
     path_period_s: float = bounded(1.0, 0.05, 60.0)
+    # false: the bridge publishes no path; whoever starts the mission does (gmpcc demo publishes
+    # it at the mission start t0, so the robot cannot drive before the pedestrians walk)
+    publish_path: bool = True
     scenario: str | None = None
     reference_path: list[tuple[float, float]] | None = None
     road_width_m: float | None = bounded(None, 0.1, 100.0)

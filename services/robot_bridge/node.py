@@ -14,7 +14,8 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
    holds (a = 0, omega = 0). From speed v the robot is at rest within
    cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one tick period;
 5. robot/state is published with the applied input, the watchdog flag and the rejected count;
-   path/reference every path_period_s.
+   path/reference every path_period_s (unless publish_path is false: then the program that
+   starts the mission publishes it, as `gmpcc demo` does).
 
 Before the first command the robot is held at rest and `watchdog_braking` is true: the bridge,
 not a planner, is in charge.
@@ -132,7 +133,8 @@ class RobotBridgeNode(Node):
         state = self.driver.read(now_s)
         ctx.publish("state", dataclasses.replace(state, watchdog_braking=self.braking,
                                                  cmd_rejected=self.cmd_rejected))
-        if self._last_path_s is None or now_s - self._last_path_s >= cfg.path_period_s - 1e-9:
+        if cfg.publish_path and (self._last_path_s is None
+                                 or now_s - self._last_path_s >= cfg.path_period_s - 1e-9):
             self._last_path_s = now_s
             ctx.publish("path", dataclasses.replace(self.path, stamp_s=now_s))
 
