@@ -36,8 +36,7 @@ import numpy as np
 from common import keys
 from common.config import WorldConfig, bounded
 from common.geometry import Polyline
-from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
-                             PedestrianPredictions, ReferencePath, RobotState)
+from common.messages import PedestrianDetections, PedestrianPredictions
 from common.runtime.node import Bus, BusContext, Node
 from common.sim.methods import Planners, build_service_node
 from common.sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
