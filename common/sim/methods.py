@@ -28,11 +28,8 @@ class MethodUnavailable(RuntimeError):
 
 
 def build_service_node(service: str, config_path: str | None, world: WorldConfig, **overrides) -> Node:
-    """`services.<service>.node.build_node(config_path, world=world, **overrides)`.
-
-    Overrides the node's build_node does not take are dropped, so that a method can pass a hint
-    (`method='lmpcc'`) that only some versions of a service understand.
-    """
+    """`services.<service>.node.build_node(config_path, world=world, **overrides)`, or
+    MethodUnavailable if that service is not implemented (yet)."""
     try:
         module = importlib.import_module(f"services.{service}.node")
     except ModuleNotFoundError as exc:
@@ -40,11 +37,7 @@ def build_service_node(service: str, config_path: str | None, world: WorldConfig
             raise MethodUnavailable(f"service {service!r} is not implemented yet "
                                     f"({exc.name} missing)") from None
         raise
-    build = module.build_node
-    params = inspect.signature(build).parameters
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    kwargs = {k: v for k, v in overrides.items() if takes_any or k in params}
-    return build(config_path, world=world, **kwargs)
+    return module.build_node(config_path, world=world, **overrides)
 
 
 def reset_node(node: Node, seed: int) -> bool:
@@ -96,9 +89,10 @@ class Planners:
             from common.sim.orca import OrcaNode
             return [lambda: OrcaNode(w)]
         if m == "lmpcc":
-            return [lambda: service("mpcc", method="lmpcc")]
+            # the MPCC follows guidance when it gets some: without a guidance node it is LMPCC
+            return [lambda: service("mpcc")]
         if m == "guidance":
-            return [lambda: service("guidance"), lambda: service("mpcc", method="guidance")]
+            return [lambda: service("guidance"), lambda: service("mpcc")]
         raise AssertionError(m)
 
     def reset(self, seed: int) -> None:
