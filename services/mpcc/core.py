@@ -31,7 +31,7 @@ from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from services.mpcc.config import MpccConfig
-from services.mpcc.model import NX, PathWindow, project_points, rollout
+from services.mpcc.model import NX, PathWindow, Rollout, project_points, rollout
 from services.mpcc.solver import NU, OcpProblem, make_solver
 
 _ABSURD = 1e4  # a warm-start value beyond this (m, rad, m/s) is garbage: re-initialise
@@ -68,6 +68,7 @@ class Mpcc:
         self.problem = OcpProblem(config, self.h)
         self.layout = self.problem.L
         self.solver = make_solver(self.problem, config)
+        self._roll = Rollout(self.N, self.h)
         self._ref_cache: tuple | None = None
         self.reset()
 
@@ -180,7 +181,7 @@ class Mpcc:
             return self._finish(self._braking(x0, now_s, "non-finite", method, g_id), t0, extra)
         u = np.column_stack([np.clip(u[:, 0], self.robot.accel_min_mps2, self.robot.accel_max_mps2),
                              np.clip(u[:, 1], -self.robot.omega_max_radps, self.robot.omega_max_radps)])
-        plan_states = rollout(x0, u, h)
+        plan_states = self._roll(x0, u)
         status = "ok"
         if peds is not None and peds.shape[0] > 0:
             d_need = self.robot.radius_m + ped_r
@@ -392,7 +393,7 @@ class Mpcc:
             inputs[k] = [a, omega]
             v = max(v + a * h, 0.0)
         x_start = np.array([x0[0], x0[1], x0[2], v0, x0[4]])
-        states = rollout(x_start, inputs, h)
+        states = self._roll(x_start, inputs)
         states[:, 3] = np.maximum(states[:, 3], 0.0)
         self._seq += 1
         cmd = VelocityCommand(stamp_s=now_s, v_mps=float(states[1, 3]), omega_radps=float(inputs[0, 1]),

@@ -229,11 +229,24 @@ class GaussNewtonHpipm:
             self._data_buf.set_arg(i, memoryview(arr))
         for i, arr in enumerate((self._H, self._g, self._A, self._G)):
             self._data_buf.set_res(i, memoryview(arr))
-        # The QP solver is called normally: a Function.buffer() of the hpipm conic evaluates
-        # only once (later calls return the first result; CasADi 3.8.2, measured), and calling
-        # it symbolically inside an MX Function crashes. The QP data itself comes through a buffer.
-        self._qp_index = {name: i for i, name in enumerate(self.qp.name_in())}
-        self._qp_args = [ca.DM.zeros(self.qp.sparsity_in(i)) for i in range(self.qp.n_in())]
+        # The QP solver through a buffer too. CasADi 3.8.2 quirk (measured): a conic's buffer
+        # writes its results only on the first evaluation after set_res(), so the result views
+        # are re-set before every evaluation (cheap); arguments are read in place.
+        self._qp_buf, self._qp_eval = self.qp.buffer()
+        arrays_in = {"h": self._H, "g": self._g, "a": self._A, "lba": self._lba, "uba": self._uba,
+                     "lbx": self._lbx, "ubx": self._ubx}
+        self._spare = []  # arrays the buffers point into must outlive them
+        for i, name in enumerate(self.qp.name_in()):
+            arr = arrays_in.get(name)
+            if arr is None:  # x0, lam_x0, lam_a0 (zero: hpipm starts cold anyway), q, p (empty)
+                arr = np.zeros(self.qp.nnz_in(i))
+                self._spare.append(arr)
+            self._qp_buf.set_arg(i, memoryview(arr))
+        self._qp_res = []
+        for i, name in enumerate(self.qp.name_out()):
+            arr = self._dw if name == "x" else np.zeros(self.qp.nnz_out(i))
+            self._qp_res.append(memoryview(arr))
+            self._spare.append(arr)
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray) -> SolveOutcome:
         t0 = time.perf_counter()
@@ -247,18 +260,11 @@ class GaussNewtonHpipm:
             np.subtract(pb.ubg, self._G, out=self._uba)
             np.subtract(lbw, self._w, out=self._lbx)
             np.subtract(ubw, self._w, out=self._ubx)
-            args = self._qp_args
-            ix = self._qp_index
-            args[ix["h"]] = ca.DM(self.pb.H_sp, self._H)
-            args[ix["g"]] = ca.DM(self._g)
-            args[ix["a"]] = ca.DM(self.pb.A_sp, self._A)
-            args[ix["lba"]] = ca.DM(self._lba)
-            args[ix["uba"]] = ca.DM(self._uba)
-            args[ix["lbx"]] = ca.DM(self._lbx)
-            args[ix["ubx"]] = ca.DM(self._ubx)
-            out = self.qp.call(args)
-            self._dw[:] = np.asarray(out[0]).ravel()
-            qp_status = int(self.qp.stats().get("return_status", -1))
+            for i, view in enumerate(self._qp_res):
+                self._qp_buf.set_res(i, view)
+            self._dw[:] = np.nan  # a QP that writes nothing must not look like a zero step
+            self._qp_eval()
+            qp_status = int(self._qp_buf.stats().get("return_status", -1))
             if not np.all(np.isfinite(self._dw)):
                 status, ok = "non-finite", False
                 break
