@@ -58,6 +58,8 @@ def _finite(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = ("Time base: detections are stamped with wall time t_w; the pedestrians are at "
+                "their scenario positions for t = t_w - t0, t0 = the start of inject unless --t0.")
     p.add_argument("--scenario", required=True, metavar="NAME|FILE",
                    help="built-in scenario (headon-2, random-N) or a scenario YAML file")
     p.add_argument("--seed", type=int, default=0, help="run seed (default %(default)s)")
