@@ -1,0 +1,77 @@
+"""The MPCC service: plans from the latest robot state, predictions, reference path and guidance;
+publishes robot/cmd (the plan's first step) and mpcc/plan at `rate_hz` (default 20 Hz).
+
+Clock: ctx.now_s only. Without robot state nothing is published (nothing to plan from). Without
+guidance, or with guidance older than `guidance_max_age_s`, the core runs as LMPCC and says so in
+the diagnostics (`method`). Predictions are re-sampled to the MPCC's own time by their stamps;
+stale or lost predictions cap the speed (`unknown_speed_mps`). A failed solve publishes the
+braking command along the last feasible plan, never silence. Without a reference path the
+straight road of EXPERIMENTS.md ((0, 0) -> (25, 0), the world's road width and preferred speed)
+is used.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from common import keys
+from common.config import WorldConfig
+from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
+                             RobotState, VelocityCommand)
+from common.runtime.node import Input, Node, Output, TickContext
+from services.mpcc.config import MpccConfig, load_config
+from services.mpcc.core import Mpcc
+
+
+class MpccNode(Node):
+    name = "mpcc"
+    inputs = (
+        Input("state", keys.ROBOT_STATE, RobotState),
+        Input("predictions", keys.PEDS_PREDICTIONS, PedestrianPredictions),
+        Input("path", keys.PATH_REFERENCE, ReferencePath),
+        Input("guidance", keys.GUIDANCE_TRAJECTORIES, GuidanceTrajectories),
+    )
+    outputs = (
+        Output("cmd", keys.ROBOT_CMD, VelocityCommand),
+        Output("plan", keys.MPCC_PLAN, MpccPlan),
+    )
+
+    def __init__(self, config: MpccConfig, world: WorldConfig):
+        self.config = config
+        self.world = world
+        self.rate_hz = config.rate_hz
+        self.core = Mpcc(config, world)
+        self._default_path = ReferencePath(stamp_s=0.0, road_width_m=world.road_width_m,
+                                           v_ref_mps=world.v_ref_mps,
+                                           waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
+        self._extra: dict = {"method": "none", "status": "no-state"}
+        self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0}
+
+    def tick(self, ctx: TickContext) -> None:
+        self.counts["ticks"] += 1
+        state = ctx.latest("state")
+        if state is None:
+            self.counts["no_state"] += 1
+            self._extra = {"method": "none", "status": "no-state"}
+            return
+        path = ctx.latest("path") or self._default_path
+        result = self.core.step(state, ctx.latest("predictions"), path, ctx.latest("guidance"), ctx.now_s)
+        ctx.publish("cmd", result.command)
+        ctx.publish("plan", result.plan)
+        self.counts["planned"] += 1
+        if result.status.startswith("braking"):
+            self.counts["braking"] += 1
+        self._extra = result.extra
+
+    def diagnostics_extra(self) -> dict:
+        keep = ("method", "status", "guidance_age_s", "predictions_age_s", "peds_unknown", "solve_ms",
+                "compute_ms", "iterations", "solver_status", "n_peds", "init")
+        out = {k: v for k, v in self._extra.items() if k in keep}
+        out.update({f"{k}_count": v for k, v in self.counts.items()})
+        out["solver"] = self.config.solver
+        return out
+
+
+def build_node(config_path: str | None = None, world: WorldConfig | None = None, **overrides) -> MpccNode:
+    """The MPCC node from its config file (default services/mpcc/mpcc.yaml) with top-level
+    `overrides` (e.g. solver='ipopt'); a bad value raises ConfigError naming the field."""
+    return MpccNode(load_config(config_path, **overrides), world or WorldConfig())

@@ -1,0 +1,195 @@
+"""MPCC core on the real solver (hpipm RTI): closed loops with the model's own exact integrator.
+
+No timing asserts: the machine is shared, timings are noisy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.config import ConfigError, WorldConfig
+from common.messages import GuidanceTrajectories, PedestrianPredictions, ReferencePath, RobotState
+from services.mpcc.config import load_config
+from services.mpcc.core import Mpcc
+from services.mpcc.model import rk4_step
+
+H = 0.05
+ROAD = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0, waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
+D_NEED = 0.325 + 0.3
+
+
+@pytest.fixture(scope="module")
+def mpcc():
+    return Mpcc(load_config(), WorldConfig())
+
+
+def static_predictions(peds_m: np.ndarray, t_s: float, steps: int = 60) -> PedestrianPredictions:
+    n = peds_m.shape[0]
+    pos = np.repeat(peds_m[:, None, :], steps + 1, axis=1)
+    return PedestrianPredictions(stamp_s=t_s, dt_s=H, radius_m=0.3, ids=np.arange(n), positions_m=pos,
+                                 velocities_mps=np.zeros((n, 2)), covariances_m2=np.zeros((n, steps + 1, 2, 2)))
+
+
+def assert_command_sane(cmd, world=WorldConfig()):
+    r = world.robot
+    for v in (cmd.v_mps, cmd.omega_radps, cmd.accel_mps2):
+        assert math.isfinite(v)
+    assert r.v_min_mps - 1e-9 <= cmd.v_mps <= r.v_max_mps + 1e-9
+    assert abs(cmd.omega_radps) <= r.omega_max_radps + 1e-9
+    assert r.brake_accel_mps2 - 1e-9 <= cmd.accel_mps2 <= r.accel_max_mps2 + 1e-9
+
+
+def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0):
+    """Drive the straight road; returns a log of positions, speeds, statuses."""
+    mpcc.reset()
+    x = np.zeros(5)
+    log = {"p": [], "v": [], "status": [], "method": [], "plans": []}
+    t = 0.0
+    while t < t_max_s and x[0] <= 25.0:
+        pred = static_predictions(peds_m, t) if peds_m is not None else None
+        guid = guidance_fn(t) if guidance_fn is not None else None
+        res = mpcc.step(RobotState(t, *x[:4]), pred, ROAD, guid, t)
+        assert_command_sane(res.command)
+        log["p"].append(x[:2].copy())
+        log["v"].append(x[3])
+        log["status"].append(res.status)
+        log["method"].append(res.method)
+        log["plans"].append(res.plan.states[:, :2].copy())
+        u = np.array([res.command.accel_mps2, res.command.omega_radps])
+        x = rk4_step(x, u, H, lib=np)
+        x[3] = max(x[3], 0.0)
+        t += H
+    log["p"] = np.array(log["p"])
+    log["v"] = np.array(log["v"])
+    log["x_final"] = x
+    log["t"] = t
+    return log
+
+
+def test_empty_road_reaches_speed_and_goal_on_the_path(mpcc):
+    log = closed_loop(mpcc)
+    assert log["x_final"][0] > 25.0
+    assert np.max(log["v"]) == pytest.approx(2.0, abs=0.05)
+    at_speed = log["v"] > 1.9
+    assert at_speed.sum() > 100
+    assert np.max(np.abs(log["p"][at_speed, 1])) < 0.05      # contouring error to y = 0
+    assert all(s == "ok" for s in log["status"])
+    assert set(log["method"]) == {"lmpcc"}
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_static_pedestrian_on_the_path_is_passed_with_clearance(mpcc, seed):
+    y = np.random.default_rng(seed).uniform(-0.3, 0.3)
+    ped = np.array([[10.0, y]])
+    log = closed_loop(mpcc, peds_m=ped)
+    clearance = np.min(np.linalg.norm(log["p"] - ped[0], axis=1)) - D_NEED
+    assert clearance >= 0.0
+    assert log["x_final"][0] > 25.0, "the pedestrian was not passed"
+
+
+def test_pedestrian_overlapping_the_robot_gets_a_defined_answer(mpcc):
+    mpcc.reset()
+    state = RobotState(0.0, 5.0, 0.0, 0.0, 1.5)
+    res = mpcc.step(state, static_predictions(np.array([[5.1, 0.05]]), 0.0), ROAD, None, 0.0)
+    assert_command_sane(res.command)
+    assert res.status in ("ok", "escape") or res.status.startswith("braking:")
+    assert res.plan.status == res.status
+    assert np.all(np.isfinite(res.plan.states))
+    if res.status.startswith("braking"):
+        assert res.command.accel_mps2 < 0
+
+
+@pytest.mark.parametrize("garbage", [np.nan, 1e12, -np.inf])
+def test_garbage_warm_start_gets_a_defined_answer(mpcc, garbage):
+    mpcc.reset()
+    N = mpcc.N
+    mpcc.set_warm_start(np.full((N + 1, 5), garbage), np.full((N, 2), garbage), stamp_s=0.0)
+    res = mpcc.step(RobotState(0.05, 0.0, 0.0, 0.0, 1.0), None, ROAD, None, 0.05)
+    assert_command_sane(res.command)
+    assert np.all(np.isfinite(res.plan.states))
+    assert res.status == "ok" or res.status.startswith("braking:")
+    # and the next update plans normally again
+    res = mpcc.step(RobotState(0.1, 0.05, 0.0, 0.0, 1.1), None, ROAD, None, 0.1)
+    assert res.status == "ok"
+
+
+def test_non_finite_state_brakes_with_a_finite_command(mpcc):
+    mpcc.reset()
+    res = mpcc.step(RobotState(0.0, float("nan"), 0.0, 0.0, 1.0), None, ROAD, None, 0.0)
+    assert_command_sane(res.command)
+    assert res.status.startswith("braking:")
+
+
+def guidance_around(side: float):
+    """A guidance trajectory along the road that swerves to y = side * 1.3 m around x = 10."""
+    def make(t_s: float) -> GuidanceTrajectories:
+        k = np.arange(121)
+        x = 2.0 * (t_s + k * H)
+        y = side * 1.3 * np.exp(-((x - 10.0) / 2.5) ** 2)
+        pos = np.stack([x, y], axis=1)
+        vel = np.gradient(pos, H, axis=0)
+        return GuidanceTrajectories(stamp_s=t_s, dt_s=H, selected=0, ids=np.array([7]), costs=np.array([1.0]),
+                                    positions_m=pos[None], velocities_mps=vel[None])
+    return make
+
+
+@pytest.mark.parametrize("side", [+1.0, -1.0])
+def test_plan_follows_the_guidance_side(mpcc, side):
+    ped = np.array([[10.0, 0.0]])          # dead ahead: LMPCC alone would have to pick a side
+    log = closed_loop(mpcc, peds_m=ped, guidance_fn=guidance_around(side))
+    assert set(log["method"]) == {"guidance"}
+    near = np.abs(log["p"][:, 0] - 10.0) < 0.5
+    assert near.any()
+    assert np.all(side * log["p"][near, 1] > 0.3)
+    clearance = np.min(np.linalg.norm(log["p"] - ped[0], axis=1)) - D_NEED
+    assert clearance >= 0.0
+    assert log["x_final"][0] > 25.0
+
+
+def test_stale_guidance_falls_back_to_lmpcc(mpcc):
+    mpcc.reset()
+    g = guidance_around(1.0)(0.0)
+    res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), None, ROAD, g, 1.0)   # 1 s old > 0.5 s
+    assert res.method == "lmpcc"
+    assert res.extra["guidance_age_s"] == pytest.approx(1.0)
+
+
+def test_lost_predictions_cap_the_speed(mpcc):
+    mpcc.reset()
+    x = np.array([0.0, 0.0, 0.0, 1.5, 0.0])
+    ped = np.array([[20.0, 2.5]])
+    t = 0.0
+    for _ in range(5):
+        res = mpcc.step(RobotState(t, *x[:4]), static_predictions(ped, t), ROAD, None, t)
+        t += H
+    assert not res.extra["peds_unknown"]
+    for _ in range(60):   # predictions stop arriving: after 0.5 s the speed is capped at 0.5 m/s
+        res = mpcc.step(RobotState(t, *x[:4]), None, ROAD, None, t)
+        x = rk4_step(x, np.array([res.command.accel_mps2, res.command.omega_radps]), H, lib=np)
+        t += H
+    assert res.extra["peds_unknown"]
+    assert x[3] <= 0.5 + 1e-6
+
+
+@pytest.mark.parametrize("override, field", [
+    ({"horizon_steps": 1}, "horizon_steps"),
+    ({"weights": {"contour": -1.0}}, "weights.contour"),
+    ({"solver": "magic"}, "solver"),
+    ({"dt_s": "fast"}, "dt_s"),
+    ({"no_such_field": 1}, "no_such_field"),
+])
+def test_bad_config_is_refused_naming_the_field(override, field):
+    with pytest.raises(ConfigError) as exc:
+        load_config(**override)
+    assert exc.value.path == field
+    assert field in str(exc.value)
+
+
+def test_bad_config_file_is_refused_naming_the_field(tmp_path):
+    bad = tmp_path / "mpcc.yaml"
+    bad.write_text("slack:\n  collision_linear: -5\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(bad)
+    assert "slack.collision_linear" in str(exc.value)

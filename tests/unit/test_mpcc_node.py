@@ -1,0 +1,40 @@
+"""The MPCC node on the in-process bus: inputs, outputs, diagnostics, no transport."""
+from __future__ import annotations
+
+import numpy as np
+
+from common import keys
+from common.messages import RobotState
+from common.runtime.node import Bus, BusContext
+from services.mpcc.node import build_node
+
+
+def test_node_publishes_nothing_without_state_then_plans():
+    node = build_node()
+    bus = Bus(through_codec=True)
+    got = {"cmd": [], "plan": []}
+    bus.subscribe(keys.ROBOT_CMD, got["cmd"].append)
+    bus.subscribe(keys.MPCC_PLAN, got["plan"].append)
+    ctx = BusContext(node, bus)
+    ctx.tick(0.0)
+    assert got["cmd"] == [] and got["plan"] == []
+    assert node.diagnostics_extra()["status"] == "no-state"
+    bus.publish(keys.ROBOT_STATE, RobotState(0.0, 0.0, 0.0, 0.0, 0.5))
+    ctx.tick(0.05)
+    assert len(got["cmd"]) == 1 and len(got["plan"]) == 1
+    cmd, plan = got["cmd"][0], got["plan"][0]
+    assert cmd.status == "ok" and cmd.accel_mps2 > 0 and np.isfinite(cmd.v_mps)
+    assert plan.states.shape == (41, 5) and plan.inputs.shape == (40, 2)
+    extra = node.diagnostics_extra()
+    assert extra["method"] == "lmpcc" and extra["status"] == "ok"
+    assert extra["solve_ms"] > 0 and extra["guidance_age_s"] == -1.0
+    assert node.rate_hz == 20.0
+
+
+def test_node_overrides_and_bad_override():
+    import pytest
+    from common.config import ConfigError
+    node = build_node(solver="sqp", rate_hz=10.0)
+    assert node.rate_hz == 10.0 and node.config.solver == "sqp"
+    with pytest.raises(ConfigError, match="max_pedestrians"):
+        build_node(max_pedestrians=-1)
