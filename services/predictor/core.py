@@ -51,9 +51,11 @@ def transition(dt_s: float) -> np.ndarray:
 def process_noise(dt_s: float, accel_psd_m2ps3: float) -> np.ndarray:
     """Q(dt) of continuous white acceleration noise with power spectral density q."""
     dt = abs(dt_s)
-    i2 = np.eye(2)
-    return accel_psd_m2ps3 * np.block([[dt ** 3 / 3 * i2, dt ** 2 / 2 * i2],
-                                       [dt ** 2 / 2 * i2, dt * i2]])
+    q = np.zeros((4, 4))
+    q[0, 0] = q[1, 1] = accel_psd_m2ps3 * dt ** 3 / 3
+    q[0, 2] = q[2, 0] = q[1, 3] = q[3, 1] = accel_psd_m2ps3 * dt ** 2 / 2
+    q[2, 2] = q[3, 3] = accel_psd_m2ps3 * dt
+    return q
 
 
 @dataclass
@@ -108,10 +110,13 @@ class Predictor:
                                                    stamp_s, stamp_s)
         self.created += 1
 
-    def _predict_to(self, track: Track, t_s: float) -> None:
+    def _predict_to(self, track: Track, t_s: float, cache: dict) -> None:
         dt = t_s - track.t_s
         if dt > 0:
-            track.kf.predict(F=transition(dt), Q=process_noise(dt, self.config.accel_psd_m2ps3))
+            fq = cache.get(dt)
+            if fq is None:   # the tracks updated together share dt: build F and Q once
+                fq = cache[dt] = (transition(dt), process_noise(dt, self.config.accel_psd_m2ps3))
+            track.kf.predict(F=fq[0], Q=fq[1])
             track.t_s = t_s
 
     def _update(self, track: Track, position_m: np.ndarray, stamp_s: float) -> None:
@@ -127,8 +132,9 @@ class Predictor:
             self.stale_dropped += 1
             return
         self.last_stamp_s = t
+        cache: dict = {}
         for track in self.tracks.values():
-            self._predict_to(track, t)
+            self._predict_to(track, t, cache)
         ids = np.asarray(detections.ids)
         pos = np.asarray(detections.positions_m, dtype=float).reshape(-1, 2)
         seen: set[int] = set()
@@ -156,14 +162,12 @@ class Predictor:
         tracks = [tr for tr in self.tracks.values() if tr.anonymous]
         matched_det: set[int] = set()
         if tracks:
-            cost = np.full((len(tracks), len(pos)), _INFEASIBLE)
-            for r, tr in enumerate(tracks):
-                pred = tr.kf.x[:2]
-                s_inv = np.linalg.inv(self._h @ tr.kf.P @ self._h.T + self._r)
-                d = pos - pred[None, :]
-                m2 = np.einsum("ni,ij,nj->n", d, s_inv, d)
-                ok = (m2 <= c.gate_mahalanobis2) & (np.linalg.norm(d, axis=1) <= c.gate_max_m)
-                cost[r, ok] = m2[ok]
+            pred = np.array([tr.kf.x[:2] for tr in tracks])                   # (T, 2)
+            s_inv = np.linalg.inv(np.array([tr.kf.P[:2, :2] for tr in tracks]) + self._r)
+            d = pos[None, :, :] - pred[:, None, :]                             # (T, N, 2)
+            m2 = np.einsum("tni,tij,tnj->tn", d, s_inv, d)                     # d^T S^-1 d
+            ok = (m2 <= c.gate_mahalanobis2) & (np.linalg.norm(d, axis=2) <= c.gate_max_m)
+            cost = np.where(ok, m2, _INFEASIBLE)
             rows, cols = linear_sum_assignment(cost)
             for r, col in zip(rows, cols):
                 if cost[r, col] < _INFEASIBLE:
