@@ -40,6 +40,10 @@ class RobotBridgeConfig:
     # false: the bridge publishes no path; whoever starts the mission does (gmpcc demo publishes
     # it at the mission start t0, so the robot cannot drive before the pedestrians walk)
     publish_path: bool = True
+    # true: hold the robot at rest, ignoring commands, until a path/reference arrives, and then
+    # accept only commands stamped at or after that path's stamp: the mission starts when its
+    # path is published (gmpcc demo), whatever a planner commanded before
+    hold_until_path: bool = False
     scenario: str | None = None
     reference_path: list[tuple[float, float]] | None = None
     road_width_m: float | None = bounded(None, 0.1, 100.0)

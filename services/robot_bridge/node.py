@@ -18,7 +18,8 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
    starts the mission publishes it, as `gmpcc demo` does).
 
 Before the first command the robot is held at rest and `watchdog_braking` is true: the bridge,
-not a planner, is in charge.
+not a planner, is in charge. With `hold_until_path` it stays so until a path/reference arrives
+and accepts only commands stamped at or after that path's stamp (the mission's start t0).
 """
 from __future__ import annotations
 
@@ -47,6 +48,9 @@ class RobotBridgeNode(Node):
         self.config = config
         self.world = world
         self.rate_hz = config.rate_hz
+        if config.hold_until_path:   # the mission's start: the first path/reference to arrive
+            self.inputs = (*type(self).inputs,
+                           Input("path", keys.PATH_REFERENCE, ReferencePath, LATEST))
         self.driver = driver if driver is not None else SimDriver(
             world.robot, config.start_x_m, config.start_y_m, config.start_heading_rad,
             config.start_v_mps, max_substep_s=config.max_substep_s)
@@ -62,6 +66,8 @@ class RobotBridgeNode(Node):
         self.cmd_expired = 0        # already expired by its stamp on arrival
         self.cmd_rejected_codec = 0  # refused by the runner's decoder (bad payloads)
         self.watchdog_activations = 0
+        self.cmd_held = 0            # commands ignored while waiting for the mission's path
+        self._mission_stamp_s: float | None = None if config.hold_until_path else -np.inf
 
     @staticmethod
     def _reference_path(config: RobotBridgeConfig, world: WorldConfig) -> ReferencePath:
@@ -100,13 +106,20 @@ class RobotBridgeNode(Node):
         if rejected is not None:
             self.cmd_rejected_codec = int(rejected("cmd"))
 
+        if self._mission_stamp_s is None:
+            path = ctx.latest("path")
+            if path is not None:
+                self._mission_stamp_s = float(path.stamp_s)
+
         cmd = ctx.latest("cmd")
         if cmd is not None and cmd is not self._seen_cmd:
             self._seen_cmd = cmd
             self.cmd_received += 1
             received_s = ctx.received_s("cmd")
             received_s = now_s if received_s is None else min(received_s, now_s)
-            if not cmd.valid_for_s > 0:
+            if self._mission_stamp_s is None or cmd.stamp_s < self._mission_stamp_s:
+                self.cmd_held += 1   # computed before the mission's path existed
+            elif not cmd.valid_for_s > 0:
                 self.cmd_invalid += 1
             elif self._stamp_deadline_s(cmd) < now_s:
                 self.cmd_expired += 1
@@ -142,7 +155,7 @@ class RobotBridgeNode(Node):
         return {"cmd_received": self.cmd_received, "cmd_rejected": self.cmd_rejected,
                 "cmd_rejected_codec": self.cmd_rejected_codec, "cmd_invalid": self.cmd_invalid,
                 "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
-                "watchdog_activations": self.watchdog_activations,
+                "watchdog_activations": self.watchdog_activations, "cmd_held": self.cmd_held,
                 "v_mps": round(float(self.driver.v_mps), 4)}
 
     def close(self) -> None:
