@@ -1,0 +1,152 @@
+"""`gmpcc monitor`: a live table of every service seen on the namespace.
+
+State (alive/gone) comes from the liveliness tokens `<ns>/alive/<service>`: a killed service is
+gone within milliseconds, a frozen one after its lease (1 s by default). Timing comes from
+`<ns>/diag/<service>` (about once a second): target and achieved rate, compute ms p50/p95/max,
+overruns, rejected messages, per-input age of the newest message.
+
+    gmpcc monitor                    table refreshed every --period s (default 1)
+    gmpcc monitor --json             one JSON snapshot per line, every --period s
+    gmpcc monitor --once --json      one snapshot, then exit; waits up to --wait s (default 2.5)
+                                     for a diagnostics message from every live service
+Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
+           "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...}}}}
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+
+from common import codec, keys
+from common import messages as m
+from common.runtime.session import add_zenoh_arguments, open_session
+from common.runtime.tap import LivelinessWatch, Tap
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    p.add_argument("--json", action="store_true", help="JSON snapshots instead of a table")
+    p.add_argument("--wait", type=float, default=2.5, metavar="S",
+                   help="with --once: longest wait for every live service's diagnostics, s")
+    p.add_argument("--period", type=float, default=1.0, metavar="S", help="refresh period, s")
+    p.add_argument("--count", type=int, default=0, metavar="N",
+                   help="stop after N refreshes (0: until Ctrl-C)")
+    add_zenoh_arguments(p)
+
+
+class MonitorState:
+    """What the monitor knows about each service: liveliness and the newest diagnostics."""
+
+    def __init__(self, namespace: str):
+        self.namespace = namespace
+        self.alive: dict[str, bool] = {}
+        self.diag: dict[str, m.ServiceDiagnostics] = {}
+        self.rejected_diag = 0
+
+    def _service(self, full_key: str, prefix: str) -> str:
+        return keys.split(self.namespace, full_key)[len(prefix) + 1:]
+
+    def update(self, alive_events, diag_items) -> None:
+        for key, alive, _t in alive_events:
+            self.alive[self._service(key, keys.ALIVE_PREFIX)] = alive
+        for key, payload, _t in diag_items:
+            try:
+                msg = codec.decode(payload, expected=m.ServiceDiagnostics)
+            except codec.DecodeError:
+                self.rejected_diag += 1
+                continue
+            self.diag[self._service(key, keys.DIAG_PREFIX)] = msg
+
+    def complete(self) -> bool:
+        """True once every live service has sent diagnostics."""
+        return bool(self.alive) and all(name in self.diag for name, a in self.alive.items() if a)
+
+    def snapshot(self) -> dict:
+        services = {}
+        for name in sorted(set(self.alive) | set(self.diag)):
+            d = self.diag.get(name)
+            services[name] = {
+                "alive": self.alive.get(name, False),
+                "host": d.host if d else None,
+                "pid": d.pid if d else None,
+                "target_hz": d.target_hz if d else None,
+                "rate_hz": d.rate_hz if d else None,
+                "compute_ms": {"p50": d.compute_ms_p50 if d else None,
+                               "p95": d.compute_ms_p95 if d else None,
+                               "max": d.compute_ms_max if d else None},
+                "overruns": d.overruns if d else None,
+                "rejected": d.rejected if d else None,
+                "inputs": dict(d.inputs) if d else {},
+            }
+        return {"services": services}
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def render_table(snapshot: dict) -> str:
+    """A fixed-width table of a snapshot (one row per service)."""
+    head = (f"{'SERVICE':<14}{'STATE':<7}{'HOST':<12}{'PID':>8}{'TARGET':>8}{'RATE':>8}"
+            f"{'P50ms':>8}{'P95ms':>8}{'MAXms':>8}{'OVR':>6}{'REJ':>6}  INPUTS (age ms/rejected)")
+    rows = [head]
+    for name, s in snapshot["services"].items():
+        ins = []
+        for iname, i in s["inputs"].items():
+            age = i.get("age_s", -1.0)
+            age_txt = "never" if age is None or age < 0 else f"{age * 1e3:.0f}"
+            ins.append(f"{iname}={age_txt}/{i.get('rejected', 0)}")
+        c = s["compute_ms"]
+        rows.append(
+            f"{name:<14}{'alive' if s['alive'] else 'GONE':<7}{(s['host'] or '-')[:11]:<12}"
+            f"{_fmt(s['pid'], 'd'):>8}{_fmt(s['target_hz'], '.1f'):>8}{_fmt(s['rate_hz'], '.1f'):>8}"
+            f"{_fmt(c['p50'], '.2f'):>8}{_fmt(c['p95'], '.2f'):>8}{_fmt(c['max'], '.2f'):>8}"
+            f"{_fmt(s['overruns'], 'd'):>6}{_fmt(s['rejected'], 'd'):>6}  {' '.join(ins)}")
+    if len(rows) == 1:
+        rows.append("(no service seen yet)")
+    return "\n".join(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    state = MonitorState(args.ns)
+    with open_session(args) as session:
+        watch = LivelinessWatch(session, f"{args.ns}/{keys.ALIVE_PREFIX}/**")
+        tap = Tap(session, f"{args.ns}/{keys.DIAG_PREFIX}/**")
+        try:
+            if args.once:
+                deadline = time.monotonic() + args.wait
+                while not stop.is_set() and time.monotonic() < deadline:
+                    state.update(watch.changes(), tap.take(0.05))
+                    if state.complete():
+                        break
+                state.update(watch.changes(), tap.take())
+                print(json.dumps(state.snapshot()) if args.json else render_table(state.snapshot()))
+                return 0
+            refreshes = 0
+            tty = sys.stdout.isatty() and not args.json
+            next_t = time.monotonic()
+            while not stop.is_set():
+                next_t += args.period
+                while not stop.is_set() and time.monotonic() < next_t:
+                    state.update(watch.changes(), tap.take(min(0.05, args.period)))
+                state.update(watch.changes(), tap.take())
+                snap = state.snapshot()
+                if args.json:
+                    print(json.dumps(snap), flush=True)
+                else:
+                    # clear the screen on a terminal; plain successive tables into a pipe
+                    print(("\x1b[H\x1b[2J" if tty else "") + render_table(snap) + "\n", flush=True)
+                refreshes += 1
+                if args.count and refreshes >= args.count:
+                    break
+            return 0
+        finally:
+            tap.close()
+            watch.close()
