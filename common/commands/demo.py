@@ -1,0 +1,327 @@
+"""`gmpcc demo`: the whole planner as separate processes on one scenario, in real time.
+
+    gmpcc demo [--scenario NAME|FILE] [--method guidance|lmpcc] [--seed N] [--json PATH]
+               [--plot PATH] [--rates SERVICE=HZ,...] [--placement FILE] [--set SERVICE.KEY=VALUE]
+
+Starts the services the method needs (guidance: robot_bridge, predictor, guidance, mpcc;
+lmpcc: no guidance planner, as in the lockstep simulation) as separate OS processes
+(`python -m common.cli service NAME ...`, fresh interpreters), Zenoh peers on loopback with no
+router: every process listens on its own free port and connects to the others', under a fresh
+namespace, so a running `gmpcc launch` is never disturbed. Rates, service configs and build_node
+options come from the placement (default deploy/local.yaml; its endpoints and namespace are not
+used), then `--rates` and `--set` on top.
+
+The mission starts once every service is alive and linked (t0): this process then publishes the
+scenario's pedestrian detections at 20 Hz (true positions at t - t0 plus the scenario's noise,
+seed `--seed`) and the reference path at t0 and every second. The robot bridge publishes no path
+itself, so the robot stands until t0, like the lockstep simulation's robot at t = 0. The run ends
+when the robot passes the end of the path or at the scenario's time limit; every process is
+stopped by PID and the summary printed: outcome, task duration, collisions (robot states against
+the true pedestrian positions, checked at least every 0.05 s), minimum clearance, and each
+service's timing from its diagnostics (achieved rate, compute ms p50/p95/max, overruns, pid).
+
+`--json` writes the summary with the metric names of EXPERIMENTS.md (runs, collision_runs,
+timeouts, task_duration_s, min_clearance_m, compute_ms per component, run_records) plus
+`services: {name: {pid, host, target_hz, rate_hz, compute_ms: {mean, std, p50, p95, max, count},
+overruns, ...}}` and `mission` (t0, readiness wait, messages sent and received). compute_ms comes
+from the ~1 s diagnostics windows: mean tick-weighted, p50/p95 the tick-weighted median of the
+windows' p50/p95, max the largest, std null (not carried by the windows).
+
+Exit code: 0 the robot passed the goal without collision; 1 the run finished with a collision or
+timed out; 2 bad arguments, scenario or config; 3 a service failed to start, died, or never
+became ready (its log's tail is printed; logs are kept, see --log-dir).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from common.config import ConfigError, WorldConfig, load_yaml
+from common.placement import LOCAL_PLACEMENT, load_placement
+
+EXIT_OK, EXIT_FAILED_RUN, EXIT_USAGE, EXIT_SERVICES = 0, 1, 2, 3
+METHODS = ("guidance", "lmpcc")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="headon-2", metavar="NAME|FILE",
+                   help="built-in scenario (headon-2, random-N) or a scenario YAML (default %(default)s)")
+    p.add_argument("--method", choices=METHODS, default="guidance",
+                   help="guidance: Guidance-MPCC; lmpcc: the MPCC alone (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (default %(default)s)")
+    p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--plot", metavar="PATH", help="draw the run (top view) into a PNG")
+    p.add_argument("--rates", default="", metavar="SERVICE=HZ,...",
+                   help="tick rates over the placement's, e.g. guidance=10,mpcc=20")
+    p.add_argument("--placement", default=str(LOCAL_PLACEMENT), metavar="FILE",
+                   help="rates, configs and options of the services (endpoints and namespace "
+                        "are the demo's own; default deploy/local.yaml)")
+    p.add_argument("--config", action="append", default=[], metavar="SERVICE=FILE",
+                   help="a service's config YAML (repeatable)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SERVICE.KEY=VALUE", help="a build_node override (VALUE read as YAML; "
+                                                     "repeatable), e.g. guidance.propagation=false")
+    p.add_argument("--factory", action="append", default=[], metavar="SERVICE=MODULE:FUNCTION",
+                   help="build SERVICE with another factory (test stand-ins; repeatable)")
+    p.add_argument("--world", default=None, metavar="FILE", help="WorldConfig YAML")
+    p.add_argument("--detection-rate", type=float, default=20.0, metavar="HZ",
+                   help="rate of the injected detections (default %(default)s)")
+    p.add_argument("--no-ids", action="store_true",
+                   help="detections without ids (the predictor associates)")
+    p.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
+                   help="longest wait for every service to be alive and linked (default %(default)s)")
+    p.add_argument("--plans-every", type=int, default=10, metavar="N",
+                   help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="keep the services' logs here (default: a temporary folder, removed "
+                        "after a successful run)")
+    p.add_argument("--quiet", action="store_true", help="only the summary")
+
+
+def _pairs(items: list[str], what: str) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(what, f"expected SERVICE=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def parse_rates(text: str) -> dict[str, float]:
+    """'guidance=10,mpcc=20' -> {'guidance': 10.0, 'mpcc': 20.0} (rates must be positive)."""
+    rates = {}
+    for name, value in _pairs([t for t in text.split(",") if t.strip()], "--rates").items():
+        try:
+            hz = float(value)
+        except ValueError:
+            raise ConfigError("--rates", f"{name}={value!r} is not a number") from None
+        if not hz > 0:
+            raise ConfigError("--rates", f"{name}: rate must be positive, got {hz}")
+        rates[name] = hz
+    return rates
+
+
+def _overrides(items: list[str]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for item in items:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError("--set", f"expected SERVICE.KEY=VALUE, got {item!r}")
+        lhs, value = item.split("=", 1)
+        service, key = lhs.split(".", 1)
+        out.setdefault(service.strip(), {})[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _mpcc_takes_method() -> bool:
+    """Whether the MPCC's config has a `method` field (the lockstep simulation hands it
+    method='lmpcc'|'guidance' the same way); without one, LMPCC is the MPCC with no guidance
+    service. Reads the config dataclass only: no CasADi in this process."""
+    from services.mpcc.config import MpccConfig
+
+    return "method" in {f.name for f in dataclasses.fields(MpccConfig)}
+
+
+def plan_services(args, scenario, world) -> dict:
+    """Names, rates, configs, options and factories of the demo's services (no processes)."""
+    from common.runtime.orchestra import METHOD_SERVICES, bridge_options
+
+    placement = load_placement(args.placement)
+    names = list(METHOD_SERVICES[args.method])
+    rates = {n: placement.services[n].rate_hz for n in names
+             if n in placement.services and placement.services[n].rate_hz}
+    configs = {n: placement.resolve(placement.services[n].config) for n in names
+               if n in placement.services and placement.services[n].config}
+    factories = {n: placement.services[n].module for n in names
+                 if n in placement.services and placement.services[n].module}
+    options = {n: dict(placement.services[n].options) if n in placement.services else {}
+               for n in names}
+    rates.update(parse_rates(args.rates))
+    configs.update(_pairs(args.config, "--config"))
+    factories.update(_pairs(args.factory, "--factory"))
+    options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
+    if _mpcc_takes_method() and "mpcc" not in factories:
+        options["mpcc"] = {**options.get("mpcc", {}), "method": args.method}
+    for service, kv in _overrides(args.overrides).items():
+        options.setdefault(service, {}).update(kv)
+    for what, d in (("--rates", rates), ("--config", configs), ("--set", options),
+                    ("--factory", factories)):
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ConfigError(what, f"{', '.join(unknown)} not among this method's services "
+                                    f"({', '.join(names)})")
+    for n, path in configs.items():
+        if not Path(path).is_file():
+            raise ConfigError("--config", f"{n}: no such file {path!r}")
+    return {"names": names, "rates_hz": rates, "configs": configs, "options": options,
+            "factories": factories}
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def timing_table(services: dict) -> str:
+    """The per-service timing table of a summary's `services`."""
+    rows = [f"{'SERVICE':<14}{'PID':>8}{'TARGET Hz':>11}{'RATE Hz':>9}{'P50 ms':>9}{'P95 ms':>9}"
+            f"{'MAX ms':>9}{'OVERRUNS':>10}{'REJECTED':>10}"]
+    for name, s in services.items():
+        c = s["compute_ms"]
+        rows.append(f"{name:<14}{_fmt(s['pid'], 'd'):>8}{_fmt(s['target_hz'], '.1f'):>11}"
+                    f"{_fmt(s['rate_hz'], '.1f'):>9}{_fmt(c['p50'], '.2f'):>9}"
+                    f"{_fmt(c['p95'], '.2f'):>9}{_fmt(c['max'], '.2f'):>9}"
+                    f"{_fmt(s['overruns'], 'd'):>10}{_fmt(s['rejected'], 'd'):>10}")
+    return "\n".join(rows)
+
+
+def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict:
+    """The JSON document of a finished demo run."""
+    from common.runtime.orchestra import TIMED_COMPONENTS
+    from common.sim.metrics import aggregate
+
+    rec = mission.record
+    metrics = aggregate([rec], {})
+    metrics.pop("compute_ms_quantiles", None)
+    order = [n for n in plan["names"] if n in mission.services]
+    services = {n: {k: mission.services[n][k] for k in
+                    ("pid", "host", "target_hz", "rate_hz", "compute_ms", "ticks", "overruns",
+                     "rejected", "tick_errors", "windows")} for n in order}
+    metrics["compute_ms"] = {n: s["compute_ms"] for n, s in services.items()
+                             if n in TIMED_COMPONENTS}
+    obs = mission.observer
+    return {
+        "format": "gmpcc-demo-1",
+        "scenario": scenario.name, "method": args.method, "seed": args.seed,
+        "outcome": rec.outcome, "duration_s": rec.duration_s, "collided": rec.collided,
+        "first_collision_s": rec.first_collision_s,
+        **metrics,
+        "run_records": [rec.to_dict()],
+        "services": services,
+        "rates_hz": {n: s["target_hz"] for n, s in services.items()},
+        "mission": {
+            "namespace": namespace, "t0_s": mission.t0_s, "ready_s": round(mission.ready_s, 3),
+            "mission_wall_s": round(mission.end_s - mission.t0_s, 3), "wall_s": round(wall_s, 3),
+            "detections_sent": mission.detections_sent, "paths_sent": mission.paths_sent,
+            "states_received": mission.states_received, "clearance_checks": obs.checks,
+            "time_limit_s": scenario.time_limit_s,
+        },
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from common.sim.scenarios import load_scenario
+
+    t_start = time.monotonic()
+    try:
+        scenario = load_scenario(args.scenario)
+        world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
+        world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
+        plan = plan_services(args, scenario, world)
+        if not args.detection_rate > 0:
+            raise ConfigError("--detection-rate", "must be positive")
+    except ConfigError as exc:
+        print(f"gmpcc demo: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    # zenoh (through the orchestra) only once the arguments are good
+    from common.runtime.orchestra import (Link, OrchestraError, ServiceGroup, fresh_namespace,
+                                          loopback_plan)
+
+    namespace = fresh_namespace("demo")
+    keep_logs = args.log_dir is not None
+    log_dir = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-demo-"))
+    specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
+                              options=plan["options"], factories=plan["factories"],
+                              world=args.world)
+    group = ServiceGroup(specs, namespace, log_dir)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    say(f"gmpcc demo: {scenario.name}, method {args.method}, seed {args.seed}: starting "
+        f"{', '.join(plan['names'])} (namespace {namespace}, logs {log_dir})")
+    mission = None
+    code = EXIT_SERVICES
+    try:
+        with Link(group.client_options(listen=(me,)), namespace) as link:
+            try:
+                group.start()
+                say("gmpcc demo: pids " + ", ".join(f"{n} {p}" for n, p in group.pids.items())
+                    + "; waiting until every service is alive and linked")
+                mission = _mission(group, link, scenario, args, world, stop, say)
+            finally:
+                codes = group.stop()
+        bad_exit = {n: c for n, c in codes.items() if c not in (0, None, -signal.SIGTERM)}
+        if bad_exit:
+            say(f"gmpcc demo: services exited with {bad_exit}")
+    except OrchestraError as exc:
+        print(f"gmpcc demo: {exc}", file=sys.stderr)
+        print(f"gmpcc demo: logs kept in {log_dir}", file=sys.stderr)
+        return EXIT_SERVICES
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if mission is None:   # interrupted before the mission started
+        print("gmpcc demo: interrupted", file=sys.stderr)
+        return EXIT_SERVICES
+
+    wall_s = time.monotonic() - t_start
+    doc = summary_doc(args, scenario, plan, namespace, mission, wall_s)
+    rec = mission.record
+    ok = rec.outcome == "success" and not rec.collided
+    code = EXIT_OK if ok else EXIT_FAILED_RUN
+    outcome = (f"{rec.outcome} in {rec.duration_s:.2f} s" if rec.duration_s is not None
+               else rec.outcome)
+    clear = "-" if doc["min_clearance_m"] is None else f"{doc['min_clearance_m']:.3f} m"
+    print(f"gmpcc demo: {scenario.name}, {args.method}, seed {args.seed}: {outcome}; "
+          f"collisions: {doc['collision_runs']} run ({rec.collision_steps} checks in collision"
+          + (f", first at {rec.first_collision_s:.2f} s" if rec.first_collision_s is not None
+             else "") + f"); min clearance {clear}")
+    print(timing_table(doc["services"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    if args.plot:
+        _plot(mission, scenario, args, world)
+    if ok and not keep_logs:
+        shutil.rmtree(log_dir, ignore_errors=True)
+    elif not ok:
+        say(f"gmpcc demo: logs kept in {log_dir}")
+    return code
+
+
+def _mission(group, link, scenario, args, world, stop, say):
+    from common.runtime.orchestra import run_mission
+
+    def started(ready_s):
+        say(f"gmpcc demo: all services ready after {ready_s:.1f} s; mission started")
+
+    mission = run_mission(group, link, scenario, args.seed, world=world,
+                          detection_rate_hz=args.detection_rate, with_ids=not args.no_ids,
+                          ready_timeout_s=args.ready_timeout,
+                          plan_every=args.plans_every if args.plot else 0, stop_event=stop,
+                          on_start=started)
+    return mission
+
+
+def _plot(mission, scenario, args, world) -> None:
+    from common.sim.plots import plot_run
+
+    result = mission.observer.run_result(scenario, args.method, args.seed, mission.record,
+                                         plans=mission.plans, road_width_m=scenario.road_width_m)
+    path = plot_run(result, args.plot, title=(
+        f"gmpcc demo (4 processes, real time): {scenario.name}, {args.method}, seed "
+        f"{args.seed}: {mission.record.outcome}"
+        + (f" in {mission.record.duration_s:.2f} s" if mission.record.duration_s else "")
+        + f", min clearance {mission.record.min_clearance_m:.2f} m"
+        + (", COLLISION" if mission.record.collided else "")))
+    print(f"gmpcc demo: plot written to {path}", file=sys.stderr)
