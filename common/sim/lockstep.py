@@ -143,6 +143,8 @@ class LockstepSim:
             road_width_m=float(self.scenario.road_width_m), v_ref_mps=float(self.world.v_ref_mps),
             start_x_m=float(p0[0]), start_y_m=float(p0[1]),
             start_heading_rad=float(np.arctan2(tangent[1], tangent[0])), start_v_mps=0.0,
+            # the bridge announces the mission here: it publishes the path, nothing to wait for
+            publish_path=True, hold_until_path=False,
             **self.overrides.get("robot_bridge", {}))
         nodes = [bridge]
         if not self.options.oracle_predictions:
