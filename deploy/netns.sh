@@ -20,9 +20,12 @@ robot_ip=${GMPCC_ROBOT_IP:-10.213.0.1}
 laptop_ip=${GMPCC_LAPTOP_IP:-10.213.0.2}
 robot_ns="$prefix-robot"
 laptop_ns="$prefix-laptop"
-# veth names are limited to 15 characters
-veth_robot="${prefix:0:9}-vr"
-veth_laptop="${prefix:0:9}-vl"
+# veth names are limited to 15 characters: name them by a checksum of the whole prefix, so that
+# two prefixes sharing their first characters (test runs: gmpcc-t1a2b..., gmpcc-t1a2c...) do
+# not collide while the pair is briefly in the host's namespace
+sum=$(printf '%s' "$prefix" | cksum | cut -d' ' -f1)
+veth_robot="gv${sum}r"
+veth_laptop="gv${sum}l"
 
 case "$cmd" in
   up)
@@ -41,6 +44,8 @@ case "$cmd" in
   down)
     ip netns del "$robot_ns" 2>/dev/null || true
     ip netns del "$laptop_ns" 2>/dev/null || true
+    # an `up` that failed half-way may have left the pair in the host's namespace
+    ip link del "$veth_robot" 2>/dev/null || true
     ;;
   cut)
     ip -n "$robot_ns" link set "$veth_robot" down

@@ -1,0 +1,19 @@
+# The laptop's half of a robot + laptop deployment (see deploy/robot.yaml): the laptop runs the
+# predictor and the guidance planner. Run on the laptop:  gmpcc launch deploy/laptop.yaml
+# The guidance planner runs slower than on one machine (10 Hz instead of 20 Hz): its
+# trajectories cross the network, and the MPCC on the robot tracks the newest one it has.
+namespace: gmpcc
+mode: peer
+lease_ms: 1000
+connect:                  # the robot's services
+  - tcp/10.213.0.1:7451
+  - tcp/10.213.0.1:7454
+services:
+  predictor:
+    host: laptop
+    rate_hz: 20
+    listen: [tcp/10.213.0.2:7452, tcp/127.0.0.1:7452]
+  guidance:
+    host: laptop
+    rate_hz: 10
+    listen: [tcp/10.213.0.2:7453, tcp/127.0.0.1:7453]

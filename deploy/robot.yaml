@@ -1,0 +1,21 @@
+# The robot's half of a robot + laptop deployment: the robot runs the bridge to its motors
+# (robot_bridge) and the controller (mpcc); the laptop (deploy/laptop.yaml) runs the heavier
+# predictor and guidance planner. Run on the robot:  gmpcc launch deploy/robot.yaml
+# Addresses: the robot is 10.213.0.1 and the laptop 10.213.0.2, as deploy/netns.sh sets up two
+# namespace "hosts" on one machine; edit them for a real network. Each service also listens on
+# loopback so that `gmpcc monitor|echo|hz` on the robot reach it with no flags.
+namespace: gmpcc
+mode: peer
+lease_ms: 1000            # a frozen service is reported gone after 1 s
+connect:                  # the laptop's services (retried in the background until they are up)
+  - tcp/10.213.0.2:7452
+  - tcp/10.213.0.2:7453
+services:
+  robot_bridge:
+    host: robot
+    rate_hz: 50
+    listen: [tcp/10.213.0.1:7451, tcp/127.0.0.1:7451]
+  mpcc:
+    host: robot
+    rate_hz: 20           # the control rate h = 0.05 s
+    listen: [tcp/10.213.0.1:7454, tcp/127.0.0.1:7454]
