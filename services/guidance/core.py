@@ -207,7 +207,8 @@ class GuidancePlanner:
                                   obstacles=obstacles, arc_half_angle_rad=cfg.arc_half_angle_rad,
                                   time_margin_s=cfg.sample_time_margin_s, oversampling=cfg.oversampling)
             settings = replace(self.settings, length_time_scale_mps=(
-                v_ref if cfg.replace_length == "state_time" else 0.0))
+                v_ref if cfg.replace_length == "state_time" else 0.0),
+                start_accel_min_time_s=horizon / (cfg.smoothing.control_points - 1))
             graph = build_graph(obstacles, start, goals, goal_costs, v0, reintro, samples,
                                 self.comparator, self.limits, settings, self._new_segment_id)
             ms["prm"] += _lap(t)

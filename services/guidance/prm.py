@@ -162,6 +162,7 @@ class PrmSettings:
     time_limit_ms: float = 0.0
     min_segment_time_s: float = 0.05
     length_time_scale_mps: float = 0.0   # Length(tau) of the replacement test (topology.path_length_m)
+    start_accel_min_time_s: float = 0.0  # floor of the first connection's time in the accel check
 
 
 @dataclass
@@ -182,18 +183,37 @@ def connection_invalid(a, b, lim: DynamicLimits, min_dt_s: float) -> bool:
     return math.hypot(b[0] - a[0], b[1] - a[1]) > lim.v_max_mps * dt + 1e-9
 
 
-def acceleration_invalid(l0, x, l1, lim: DynamicLimits, v_start) -> bool:
+def acceleration_invalid(l0, x, l1, lim: DynamicLimits, v_start, start_min_time_s: float = 0.0) -> bool:
     """The velocity change at the connector over half the two connections' durations, or from
     the robot's velocity to the first connection (when l0 is the start, v_start given) over the
-    first connection's duration, exceeds the acceleration limit (a piecewise-linear path has its
-    acceleration at its nodes)."""
+    first connection's duration (at least start_min_time_s), exceeds the acceleration limit (a
+    piecewise-linear path has its acceleration at its nodes).
+
+    Why the floor at the start: a reintroduced connector drifts towards t = 0, and a few
+    centimetres of lateral offset over a 0.1 s first connection read as > 3 m/s^2, which dropped
+    the propagated connector (and its ID) while passing a pedestrian; the smoothed spline spreads
+    that change over its first control interval anyway."""
     a_lim = max(lim.accel_max_mps2, -lim.accel_min_mps2)
     dt1, dt2 = x[2] - l0[2], l1[2] - x[2]
     v1x, v1y = (x[0] - l0[0]) / dt1, (x[1] - l0[1]) / dt1
     v2x, v2y = (l1[0] - x[0]) / dt2, (l1[1] - x[1]) / dt2
     if math.hypot(v2x - v1x, v2y - v1y) > a_lim * 0.5 * (dt1 + dt2):
         return True
-    return v_start is not None and math.hypot(v1x - v_start[0], v1y - v_start[1]) > a_lim * dt1
+    return v_start is not None and (math.hypot(v1x - v_start[0], v1y - v_start[1])
+                                    > a_lim * max(dt1, start_min_time_s))
+
+
+def start_visible(obstacles: StateTimeObstacles, start_xyt: np.ndarray, xyt: np.ndarray,
+                  mode: str) -> np.ndarray:
+    """Segments start -> xyt free of collision, where a pedestrian the robot already overlaps at
+    the start (distance d_0 < R, e.g. after a near miss) only forbids getting closer than d_0:
+    moving away from it stays possible instead of every connection from the start failing."""
+    if obstacles.count == 0:
+        return np.ones(xyt.shape[0], dtype=bool)
+    d = obstacles.segment_min_distance(np.broadcast_to(start_xyt, xyt.shape), xyt, mode)
+    d0 = obstacles.point_min_distance(start_xyt[None])[0]
+    threshold = np.minimum(obstacles.radius_m, d0 - 1e-6)
+    return np.all(d >= threshold[None], axis=1)
 
 
 def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt: np.ndarray,
@@ -216,8 +236,7 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
     if cand.shape[0] == 0:
         return graph
     vis = _Visibility()
-    vis.by_guard[START] = obstacles.segments_free(np.broadcast_to(start_xyt, cand.shape), cand,
-                                                  settings.segment_mode)
+    vis.by_guard[START] = start_visible(obstacles, start_xyt, cand, settings.segment_mode)
     n_goals = goals_xyt.shape[0]
     goal_free = obstacles.segments_free(np.repeat(cand, n_goals, axis=0),
                                         np.tile(goals_xyt, (cand.shape[0], 1)),
@@ -257,7 +276,8 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
         if (connection_invalid(pal, xl, lim, settings.min_segment_time_s)      # ConnectionInvalid
                 or connection_invalid(xl, pbl, lim, settings.min_segment_time_s)
                 or (settings.check_acceleration and acceleration_invalid(
-                    pal, xl, pbl, lim, v_start if ga == START else None))):
+                    pal, xl, pbl, lim, v_start if ga == START else None,
+                    settings.start_accel_min_time_s))):
             graph.rejected_dynamics += 1
             continue
         tau = np.stack([pa, x, pb])                                             # Path(L0, x, L1)

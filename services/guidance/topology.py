@@ -105,7 +105,10 @@ class UvdComparator(TopologyComparator):
             u = -(dx0 * ex + dy0 * ey) / np.maximum(ex * ex + ey * ey, 1e-12)         # (n, m, k)
             u = np.minimum(np.maximum(u, 0.0), 1.0)
             cx, cy = dx0 + ex * u, dy0 + ey * u
-            hit = (cx * cx + cy * cy) < obstacles.radius_m ** 2
+            # a zero-length line is a point both paths share (the common start and goal): the
+            # paths' own checks cover it, and a robot already touching a pedestrian at its start
+            # must not make every pair "distinct"
+            hit = ((cx * cx + cy * cy) < obstacles.radius_m ** 2) & ((ex * ex + ey * ey) > 1e-12)[None]
             return ~hit.any(axis=2).any(axis=0)
         m = len(others)
         free = obstacles.segments_free(np.tile(pa, (m, 1)), pb.reshape(-1, 3), self.segment_mode)

@@ -1,0 +1,175 @@
+"""The guidance planner end to end: head-on topologies, propagation (no flip-flopping),
+determinism, the node on the in-process bus."""
+import numpy as np
+import pytest
+
+from common.config import WorldConfig
+from common.messages import (GuidanceTrajectories, PedestrianPredictions, ReferencePath,
+                             RobotState)
+from common.runtime.node import Bus, BusContext
+from common.sim.scenarios import load_scenario
+from services.guidance.config import load_config
+from services.guidance.core import GuidancePlanner
+from services.guidance.node import build_node
+
+PATH = ReferencePath(0.0, 6.0, 2.0, np.array([[0.0, 0.0], [25.0, 0.0]]))
+# headon-2 as EXPERIMENTS.md describes it, without the per-run jitter (which can open a gap
+# between the two pedestrians wide enough for a third way through the middle)
+P0 = np.array([[15.0, 0.6], [15.0, -0.6]])
+V = np.array([[-1.5, 0.0], [-1.5, 0.0]])
+
+
+def headon_predictions(t_s: float, stamp_offset_s: float = 0.0) -> PedestrianPredictions:
+    stamp = t_s - stamp_offset_s
+    k = np.arange(121) * 0.05
+    pos = (P0 + V * stamp)[:, None] + V[:, None] * k[None, :, None]
+    return PedestrianPredictions(stamp, 0.05, 0.3, np.arange(2), pos, V, np.zeros((2, 121, 2, 2)))
+
+
+def passing_side(traj: GuidanceTrajectories, i: int, t_s: float) -> int:
+    """+1 if trajectory i passes left of the pedestrian pair, -1 if right (at closest approach)."""
+    k = np.arange(traj.positions_m.shape[1]) * traj.dt_s
+    mid = (P0 + V * t_s).mean(axis=0) + V[0] * k[:, None]
+    j = int(np.argmin(np.linalg.norm(traj.positions_m[i] - mid, axis=1)))
+    return int(np.sign(traj.positions_m[i, j, 1] - mid[j, 1]))
+
+
+def test_headon_finds_left_and_right():
+    """At the start of headon-2 the planner finds a distinct trajectory on either side (within
+    the first iterations: the reintroduced graph accumulates samples)."""
+    for seed in range(3):
+        planner = GuidancePlanner(load_config(seed=seed), WorldConfig())
+        sides = set()
+        for k in range(4):
+            res = planner.step(RobotState(k * 0.05, 0.0, 0.0, 0.0, 0.0), headon_predictions(k * 0.05),
+                               PATH, k * 0.05)
+            tr = res.trajectories
+            sides = {passing_side(tr, i, k * 0.05) for i in range(tr.count)}
+            if sides == {-1, 1}:
+                break
+        assert sides == {-1, 1}, f"seed {seed}: sides {sides}"
+        assert len(set(tr.ids.tolist())) == tr.count
+        assert tr.positions_m.shape == (tr.count, 121, 2)
+        assert np.allclose(tr.positions_m[:, 0], [0.0, 0.0])
+
+
+def test_headon_finds_both_sides_in_one_iteration_often():
+    found = 0
+    for seed in range(10):
+        planner = GuidancePlanner(load_config(seed=seed), WorldConfig())
+        tr = planner.step(RobotState(0.0, 0.0, 0.0, 0.0, 0.0), headon_predictions(0.0), PATH, 0.0).trajectories
+        found += {passing_side(tr, i, 0.0) for i in range(tr.count)} == {-1, 1}
+    print(f"both sides in the first iteration: {found}/10 planner seeds")
+    assert found >= 4
+
+
+def simulate_encounter(propagation: bool, seed: int, steps: int = 100):
+    """Kinematic follow: the robot moves to the selected trajectory's next sample each step.
+    Returns (ID switches, side switches) counted while the pedestrians are ahead of the robot by
+    more than the combined radius (until robot and pedestrians are abreast)."""
+    planner = GuidancePlanner(load_config(propagation=propagation, seed=seed), WorldConfig())
+    x, v = np.zeros(2), np.zeros(2)
+    ids, sides = [], []
+    for k in range(steps):
+        t = k * 0.05
+        speed = float(np.linalg.norm(v))
+        heading = float(np.arctan2(v[1], v[0])) if speed > 1e-6 else 0.0
+        tr = planner.step(RobotState(t, x[0], x[1], heading, speed), headon_predictions(t), PATH, t).trajectories
+        if tr.selected < 0:
+            x = x + v * 0.05
+            continue
+        if x[0] < P0[0, 0] + V[0, 0] * t - (0.325 + 0.3):
+            ids.append(int(tr.ids[tr.selected]))
+            sides.append(passing_side(tr, tr.selected, t))
+        x = tr.positions_m[tr.selected, 1].copy()
+        v = tr.velocities_mps[tr.selected, 1].copy()
+
+    def switches(a):
+        return sum(1 for p, q in zip(a, a[1:]) if p != q)
+    return switches(ids), switches(sides)
+
+
+def test_propagation_keeps_the_selected_trajectory_through_headon():
+    on = [simulate_encounter(True, s) for s in range(4)]
+    off = [simulate_encounter(False, s) for s in range(4)]
+    print("propagation on  (id switches, side switches):", on)
+    print("propagation off (id switches, side switches):", off)
+    assert all(ids == 0 and sides == 0 for ids, sides in on)
+    assert sum(s for _, s in off) > sum(s for _, s in on)
+    assert sum(s for _, s in off) >= 3
+
+
+def test_predictions_resampled_by_their_stamp():
+    """Predictions stamped 0.2 s before now are shifted to the planner's times."""
+    late = headon_predictions(1.0, stamp_offset_s=0.2)
+    fresh = headon_predictions(1.0)
+    a = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(1.0, 0, 0, 0, 0), late, PATH, 1.0, debug=True)
+    b = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(1.0, 0, 0, 0, 0), fresh, PATH, 1.0, debug=True)
+    assert np.allclose(a.debug["obstacle_positions"], b.debug["obstacle_positions"])
+    assert np.allclose(a.trajectories.positions_m, b.trajectories.positions_m)
+
+
+def test_deterministic_and_reset():
+    peds = load_scenario("random-8").instantiate(4)
+
+    def run(planner):
+        out = []
+        for k in range(5):
+            t = k * 0.05
+            fut = peds.futures(t, 0.05, 120)
+            pred = PedestrianPredictions(t, 0.05, 0.3, np.arange(peds.count), fut, peds.velocities_mps,
+                                         np.zeros((peds.count, 121, 2, 2)))
+            out.append(planner.step(RobotState(t, 2 * t, 0, 0, 2.0), pred, PATH, t).trajectories)
+        return out
+
+    p1 = GuidancePlanner(load_config(seed=3), WorldConfig())
+    first = run(p1)
+    p1.reset()
+    again = run(p1)
+    other = run(GuidancePlanner(load_config(seed=3), WorldConfig()))
+    for a, b, c in zip(first, again, other):
+        assert a.ids.tolist() == b.ids.tolist() == c.ids.tolist()
+        assert np.array_equal(a.positions_m, b.positions_m) and np.array_equal(a.positions_m, c.positions_m)
+
+
+def test_no_predictions_gives_straight_trajectory_and_debug_only_on_request():
+    planner = GuidancePlanner(load_config(), WorldConfig())
+    res = planner.step(RobotState(0.0, 0.0, 0.0, 0.0, 2.0), None, PATH, 0.0)
+    assert res.debug is None
+    tr = res.trajectories
+    assert tr.count == 1 and tr.selected == 0
+    assert np.max(np.abs(tr.positions_m[0, :, 1])) < 0.3     # through the shortest sampled connector
+    assert tr.positions_m[0, -1, 0] == pytest.approx(12.0, abs=0.3)
+    assert np.allclose(tr.velocities_mps[0, 0], [2.0, 0.0])
+    res = planner.step(RobotState(0.05, 0.1, 0.0, 0.0, 2.0), None, PATH, 0.05, debug=True)
+    assert {"nodes_xyt", "node_kind", "edges_xyt", "geometric_paths", "control_points",
+            "spline_positions", "obstacle_positions"} <= set(res.debug)
+
+
+def test_blocked_start_gives_empty_message():
+    # pedestrians ringed tightly around the robot for the whole horizon: nothing is visible
+    ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ring = 0.7 * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    pos = np.repeat(ring[:, None], 121, axis=1)
+    pred = PedestrianPredictions(0.0, 0.05, 0.3, np.arange(12), pos, np.zeros((12, 2)), np.zeros((12, 121, 2, 2)))
+    res = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0)
+    assert res.trajectories.count == 0 and res.trajectories.selected == -1
+    assert res.trajectories.positions_m.shape == (0, 121, 2)
+
+
+def test_node_on_bus_publishes_through_codec():
+    bus = Bus(through_codec=True)
+    node = build_node(max_samples=30)
+    assert node.rate_hz == 20.0 and node.name == "guidance"
+    ctx = BusContext(node, bus)
+    got = []
+    bus.subscribe("guidance/trajectories", got.append)
+    ctx.tick(0.0)
+    assert got == [] and node.diagnostics_extra() == {"waiting_for_inputs": 1}
+    bus.publish("robot/state", RobotState(0.1, 0.0, 0.0, 0.0, 0.0))
+    bus.publish("path/reference", PATH)
+    bus.publish("peds/predictions", headon_predictions(0.1))
+    ctx.tick(0.1)
+    assert len(got) == 1 and got[0].stamp_s == 0.1 and got[0].count >= 1
+    extra = node.diagnostics_extra()
+    assert {"guards", "connectors", "trajectories", "ms_prm", "ms_total"} <= set(extra)
