@@ -103,9 +103,10 @@ class Placement:
         return tuple(dict.fromkeys(eps))
 
     def connect_for(self, name: str) -> tuple[str, ...]:
-        """Endpoints service `name` connects to: the others' listen endpoints and `connect`."""
+        """Endpoints service `name` connects to: the first listen endpoint of every other
+        service (one link per pair is enough; Zenoh keeps one session per peer) and `connect`."""
         own = set(self.services[name].listen)
-        eps = [ep for other, svc in self.services.items() if other != name for ep in svc.listen]
+        eps = [svc.listen[0] for other, svc in self.services.items() if other != name and svc.listen]
         eps += list(self.connect) + list(self.services[name].connect)
         return tuple(ep for ep in dict.fromkeys(eps) if ep not in own)
 

@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword override passed to build_node (VALUE read as YAML); repeatable")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)  # by launch
     add_zenoh_arguments(p)
 
 
@@ -97,4 +98,5 @@ def run(args: argparse.Namespace) -> int:
     if r["rate_hz"]:
         node.rate_hz = float(r["rate_hz"])  # one rate: the node and the runner agree
     from common.runtime.zenoh_runner import run_service  # zenoh only once the node is built
-    return run_service(node, r["opts"], r["namespace"], rate_hz=r["rate_hz"], name=r["name"])
+    return run_service(node, r["opts"], r["namespace"], rate_hz=r["rate_hz"], name=r["name"],
+                       parent_pid=args.parent_pid)

@@ -112,12 +112,14 @@ class ZenohRunner:
 
     `rate_hz` overrides the node's rate; `name` the service name (keys diag/<name>,
     alive/<name>); `diag_period_s` is the diagnostics window (about 1 s); `latest_pending` bounds
-    the arrivals of a LATEST input buffered between two ticks.
+    the arrivals of a LATEST input buffered between two ticks. With `parent_pid` the service
+    stops when its parent goes away (a launcher killed with SIGKILL leaves no orphans).
     """
 
     def __init__(self, node: Node, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE,
                  *, rate_hz: float | None = None, name: str | None = None,
-                 diag_period_s: float = 1.0, latest_pending: int = 64):
+                 diag_period_s: float = 1.0, latest_pending: int = 64,
+                 parent_pid: int | None = None):
         self.node = node
         self.session = session
         self.namespace = namespace
@@ -126,6 +128,7 @@ class ZenohRunner:
         if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
             raise ValueError(f"rate_hz must be positive, got {self.rate_hz}")
         self.diag_period_s = diag_period_s
+        self.parent_pid = parent_pid
         self.inputs: dict[str, InputState] = {s.name: InputState(s) for s in node.inputs}
         self._outputs = {s.name: s for s in node.outputs}
         self._pending: dict[str, _Pending] = {
@@ -253,6 +256,9 @@ class ZenohRunner:
                 self._diag_pub.put(codec.encode(self.diagnostics(now - window_start)))
                 self._window.reset()
                 window_start = now
+                if self.parent_pid is not None and os.getppid() != self.parent_pid:
+                    log.warning("%s: parent %d is gone, stopping", self.name, self.parent_pid)
+                    self.stop()
             self.stop_event.wait(max(0.0, start + slot * period_s - time.monotonic()))
 
     def stop(self) -> None:
@@ -260,7 +266,8 @@ class ZenohRunner:
 
 
 def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_NAMESPACE, *,
-                rate_hz: float | None = None, name: str | None = None) -> int:
+                rate_hz: float | None = None, name: str | None = None,
+                parent_pid: int | None = None) -> int:
     """Run a node as this process's service until SIGINT/SIGTERM; returns the exit code.
 
     Opens the session, declares everything, ticks, then closes node, entities and session in
@@ -278,7 +285,8 @@ def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = open_session(opts)
     try:
-        runner = ZenohRunner(node, session, namespace, rate_hz=rate_hz, name=name)
+        runner = ZenohRunner(node, session, namespace, rate_hz=rate_hz, name=name,
+                             parent_pid=parent_pid)
         runner_box["runner"] = runner
         if stop_requested.is_set():
             return 0
