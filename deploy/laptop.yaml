@@ -4,6 +4,7 @@
 # trajectories cross the network, and the MPCC on the robot tracks the newest one it has.
 namespace: gmpcc
 mode: peer
+zenoh_config: zenoh/split-peer.json5   # multicast off, connect retried every 0.25-0.5 s
 lease_ms: 1000
 connect:                  # the robot's services
   - tcp/10.213.0.1:7451

@@ -6,6 +6,7 @@
 # loopback so that `gmpcc monitor|echo|hz` on the robot reach it with no flags.
 namespace: gmpcc
 mode: peer
+zenoh_config: zenoh/split-peer.json5   # multicast off, connect retried every 0.25-0.5 s
 lease_ms: 1000            # a frozen service is reported gone after 1 s
 connect:                  # the laptop's services (retried in the background until they are up)
   - tcp/10.213.0.2:7452
