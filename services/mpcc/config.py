@@ -63,6 +63,7 @@ class MpccConfig:
     solver: str = choice("rti", SOLVERS)                 # rti: one Gauss-Newton SQP step per update (hpipm)
     sqp_max_iterations: int = bounded(10, 1, 200)       # for solver 'sqp'
     sqp_tolerance: float = bounded(1e-6, 1e-12, 1.0)    # max |step| [m, rad, m/s] to stop SQP
+    max_extra_iterations: int = bounded(2, 0, 50)       # more Gauss-Newton steps for a plan the check refuses
     qp_max_iterations: int = bounded(50, 5, 1000)       # hpipm interior-point iterations
     regularisation: float = bounded(1e-6, 0.0, 1.0)     # added to the Gauss-Newton Hessian diagonal
     weights: MpccWeights = field(default_factory=MpccWeights)
@@ -72,7 +73,8 @@ class MpccConfig:
     predictions_max_age_s: float = bounded(0.5, 0.0, 60.0)    # older (or lost) -> pedestrians unknown
     predictions_forget_age_s: float = bounded(2.0, 0.0, 600.0)  # older predictions are not used at all
     unknown_speed_mps: float = bounded(0.5, 0.0, 20.0)        # speed cap while pedestrians are unknown
-    collision_tolerance_m: float = bounded(0.02, 0.0, 1.0)    # check of a plan against the predictions
+    safety_margin_m: float = bounded(0.02, 0.0, 1.0)          # added to r + r_obs in the constraints only
+    collision_tolerance_m: float = bounded(0.0, 0.0, 1.0)     # check: refuse a plan closer than r + r_obs - this
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
     init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID
 

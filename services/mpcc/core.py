@@ -173,30 +173,38 @@ class Mpcc:
         if not out.ok:
             self._warm = None
             return self._finish(self._braking(x0, now_s, out.status, method, g_id), t0, extra)
-        # ---------------- check: roll the inputs out through the model, test limits and clearance
-        states, inputs = self.layout.split(out.w)
-        u = inputs[:, :2]
-        if not (np.all(np.isfinite(out.w)) and np.all(np.abs(out.w) < _ABSURD)):
+        # ---------------- check: roll the inputs out through the model, test the clearance;
+        # a refused plan gets up to `max_extra_iterations` more Gauss-Newton steps (the
+        # linearisation error of one real-time iteration is what usually refuses it)
+        check = self._check(out.w, x0, peds, ped_r)
+        extra_it = 0
+        while check[0] == "violates" and extra_it < c.max_extra_iterations:
+            more = self.solver.solve(out.w, p, lbw, ubw)
+            extra_it += 1
+            extra["solve_ms"] += more.solve_ms
+            if not more.ok:
+                break
+            out = more
+            check = self._check(out.w, x0, peds, ped_r)
+        extra["extra_iterations"] = extra_it
+        status, plan_states, u, viol = check
+        if viol is not None:
+            extra["min_predicted_clearance_m"] = float(-np.max(viol))
+        if status == "non-finite":
             self._warm = None
             return self._finish(self._braking(x0, now_s, "non-finite", method, g_id), t0, extra)
-        u = np.column_stack([np.clip(u[:, 0], self.robot.accel_min_mps2, self.robot.accel_max_mps2),
-                             np.clip(u[:, 1], -self.robot.omega_max_radps, self.robot.omega_max_radps)])
-        plan_states = self._roll(x0, u)
-        status = "ok"
-        if peds is not None and peds.shape[0] > 0:
-            d_need = self.robot.radius_m + ped_r
-            dist = np.linalg.norm(plan_states[None, :, :2] - peds, axis=2)   # (n, N+1)
-            viol = np.max(d_need - dist, axis=0)                              # (N+1,)
-            extra["min_predicted_clearance_m"] = float(-np.max(viol))
-            tol = c.collision_tolerance_m
-            if np.max(viol[1:]) > tol:
-                # Already inside the margin now: accept a plan that does not get worse and
-                # leaves it by the end of the horizon (an escape); otherwise refuse it.
-                escaping = viol[0] > tol and np.all(viol[1:] <= viol[0] + tol) and viol[-1] <= tol
-                if not escaping:
-                    self._warm = None
-                    return self._finish(self._braking(x0, now_s, "infeasible", method, g_id), t0, extra)
-                status = "escape"
+        if status == "violates":
+            # Infeasible plan: brake, unless braking violates the margin even more (a pedestrian
+            # walking into the robot): then the plan that gets least close is the escape.
+            seq = self._seq
+            brake = self._braking(x0, now_s, "infeasible", method, g_id)
+            b_viol = self._violation(brake.plan.states, peds, ped_r)
+            self._warm = out.w.copy()   # the iterate is the best linearisation point for the next update
+            self._warm_stamp = now_s
+            if b_viol is None or np.max(viol[1:]) >= np.max(b_viol[1:]) - c.collision_tolerance_m:
+                return self._finish(brake, t0, extra)
+            self._seq = seq
+            status = "escape"
         if out.status == "qp-max-iter":
             extra["qp_note"] = "qp-max-iter"
         self._warm = out.w.copy()
@@ -211,6 +219,34 @@ class Mpcc:
         return self._finish(MpccResult(cmd, plan, status, method, 0.0), t0, extra)
 
     # ------------------------------------------------------------------ helpers
+    def _violation(self, states: np.ndarray, peds, ped_r: float):
+        """max_j (r + r_obs - ||p_k - o_jk||) per stage k (N+1,), or None without pedestrians."""
+        if peds is None or peds.shape[0] == 0:
+            return None
+        d_need = self.robot.radius_m + ped_r
+        dist = np.linalg.norm(states[None, :, :2] - peds, axis=2)
+        return np.max(d_need - dist, axis=0)
+
+    def _check(self, w: np.ndarray, x0: np.ndarray, peds, ped_r: float):
+        """('ok' | 'violates' | 'non-finite', plan states (N+1, 5), inputs (N, 2), violation)."""
+        r, tol = self.robot, self.config.collision_tolerance_m
+        if not (np.all(np.isfinite(w)) and np.all(np.abs(w) < _ABSURD)):
+            return "non-finite", None, None, None
+        _, inputs = self.layout.split(w)
+        u = np.column_stack([np.clip(inputs[:, 0], r.accel_min_mps2, r.accel_max_mps2),
+                             np.clip(inputs[:, 1], -r.omega_max_radps, r.omega_max_radps)])
+        states = self._roll(x0, u)
+        if not np.all(np.isfinite(states)):
+            return "non-finite", None, None, None
+        viol = self._violation(states, peds, ped_r)
+        if viol is None or np.max(viol[1:]) <= tol:
+            return "ok", states, u, viol
+        # already inside the margin now: a plan that does not get worse and leaves it by the end
+        # of the horizon is an escape, not a violation
+        if viol[0] > tol and np.all(viol[1:] <= viol[0] + tol) and viol[-1] <= tol:
+            return "escape", states, u, viol
+        return "violates", states, u, viol
+
     def _finish(self, result: MpccResult, t0: float, extra: dict) -> MpccResult:
         result.compute_ms = (time.perf_counter() - t0) * 1e3
         result.extra = {**extra, **result.extra, "method": result.method, "status": result.status,
@@ -270,7 +306,7 @@ class Mpcc:
         b = np.ones((N, n_slots))
         if L.nonconvex:
             a[:] = x0[:2] + 1e3         # far-away dummies, distance form stays well scaled
-            b[:] = self.robot.radius_m + ped_r
+            b[:] = self.robot.radius_m + ped_r + self.config.safety_margin_m
         used = 0
         if peds is not None and peds.shape[0] > 0 and n_slots > 0:
             o = peds[:, 1:, :]                                       # (n, N, 2) at k = 1..N
@@ -278,7 +314,7 @@ class Mpcc:
             order = np.argsort(d_pred)[:n_slots]
             used = order.size
             o = o[order]                                             # (m, N, 2)
-            d = self.robot.radius_m + ped_r
+            d = self.robot.radius_m + ped_r + self.config.safety_margin_m
             if L.nonconvex:
                 a[:, :used, :] = np.transpose(o, (1, 0, 2))
                 b[:, :used] = d

@@ -7,6 +7,7 @@ collision: linearised        # linearised (paper, A^T p <= b) | nonconvex (||p -
 solver: rti                  # rti (Gauss-Newton real-time iteration, hpipm) | sqp (Gauss-Newton SQP, hpipm) | ipopt (reference)
 sqp_max_iterations: 10       # solver sqp only
 sqp_tolerance: 1.0e-6        # solver sqp: stop when max |step| below [m, rad, m/s]
+max_extra_iterations: 2      # rti/sqp: more Gauss-Newton steps when the plan check refuses a plan (collision margin)
 qp_max_iterations: 50        # hpipm interior-point iterations per QP
 regularisation: 1.0e-6       # added to the Gauss-Newton Hessian diagonal [-]
 weights:                     # Table I (relative weights; errors in m, m/s, m/s^2, rad/s)
@@ -29,6 +30,7 @@ guidance_max_age_s: 0.5      # older guidance -> LMPCC on the reference path [s]
 predictions_max_age_s: 0.5   # older or lost predictions -> pedestrians unknown, reduced speed [s]
 predictions_forget_age_s: 2.0  # predictions older than this are not used for constraints at all [s]
 unknown_speed_mps: 0.5       # speed cap while pedestrians are unknown [m/s]
-collision_tolerance_m: 0.02  # a plan closer than r + r_obs - this to a predicted pedestrian is refused [m]
+safety_margin_m: 0.02        # added to r + r_obs in the collision constraints (absorbs the RTI linearisation error) [m]
+collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]
 init_from_guidance: true     # initialise the solver from the guidance trajectory when its selected ID changes
