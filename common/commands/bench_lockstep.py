@@ -74,6 +74,7 @@ class BenchPlan:
     config_paths: dict
     service_configs: dict
     skipped: dict
+    config_sources: dict = dataclasses.field(default_factory=dict)   # service -> file read
 
 
 def _parse_config_args(items: list[str]) -> dict:
@@ -89,8 +90,9 @@ def _parse_config_args(items: list[str]) -> dict:
     return paths
 
 
-def _service_config(service: str, path: str | None) -> dict | None:
-    """Load (and so validate) a service's config; None if that service is not implemented."""
+def _service_config(service: str, path: str | None) -> tuple[dict, str] | None:
+    """Load (and so validate) a service's config: (its fields, the file it came from);
+    None if that service has no config module."""
     import importlib
     try:
         module = importlib.import_module(f"services.{service}.config")
@@ -99,7 +101,19 @@ def _service_config(service: str, path: str | None) -> dict | None:
     load = getattr(module, "load_config", None)
     if load is None:
         return None
-    return dataclasses.asdict(load(path))
+    source = path if path is not None else getattr(module, "DEFAULT_CONFIG_PATH", None)
+    return dataclasses.asdict(load(path)), (None if source is None else str(source))
+
+
+def snapshot_configs(plan: "BenchPlan", folder: str) -> dict:
+    """Copy every service's config file into `folder` and return service -> copy: a bench of
+    hours reads the files as they were at its start, whatever is edited meanwhile."""
+    import shutil
+    paths = {}
+    for service, source in plan.config_sources.items():
+        if source is not None and Path(source).is_file():
+            paths[service] = shutil.copy(source, Path(folder) / f"{service}.yaml")
+    return paths
 
 
 def make_plan(args) -> BenchPlan:
@@ -136,11 +150,11 @@ def make_plan(args) -> BenchPlan:
             raise MethodUnavailable(f"service {service!r} (needed by "
                                     f"{', '.join(m for m in methods if service in METHOD_SERVICES[m])}) "
                                     "is not implemented yet")
-    service_configs = {}
+    service_configs, config_sources = {}, {}
     for service in sorted(needed):
-        cfg = _service_config(service, config_paths.get(service))
-        if cfg is not None:
-            service_configs[service] = cfg
+        loaded = _service_config(service, config_paths.get(service))
+        if loaded is not None:
+            service_configs[service], config_sources[service] = loaded
     skipped = {}
     if "orca" in methods:
         from common.sim.orca import OrcaConfig, load_pyrvo
@@ -153,7 +167,7 @@ def make_plan(args) -> BenchPlan:
     if not methods:
         raise ConfigError("--methods", "no method left to run: " + "; ".join(skipped.values()))
     return BenchPlan(scenarios, labels, methods, args.runs, args.seed, args.jobs, options,
-                     config_paths, service_configs, skipped)
+                     config_paths, service_configs, skipped, config_sources)
 
 
 # --- workers ------------------------------------------------------------------------------------
@@ -316,7 +330,7 @@ def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
             "through_codec": plan.options.through_codec,
             "sim": dataclasses.asdict(plan.options),
             "world": dataclasses.asdict(WorldConfig()),
-            "config_files": plan.config_paths,
+            "config_files": plan.config_sources,
             "services": plan.service_configs,
         },
         "elapsed_s": elapsed,
@@ -402,8 +416,11 @@ def run(args) -> int:
         print(f"gmpcc bench: skipping method {name}: {reason}", file=sys.stderr)
     total = plan.runs * len(plan.scenarios) * len(plan.methods)
     progress = Progress(total, enabled=not args.no_progress)
+    import tempfile
     try:
-        doc = run_bench(plan, progress)
+        with tempfile.TemporaryDirectory(prefix="gmpcc-bench-") as folder:
+            plan.config_paths = snapshot_configs(plan, folder)
+            doc = run_bench(plan, progress)
     except MethodUnavailable as exc:
         print(f"gmpcc bench: error: {exc}", file=sys.stderr)
         return 2

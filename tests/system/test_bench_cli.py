@@ -113,3 +113,14 @@ def test_bench_lmpcc_two_runs(tmp_path):
     doc = json.loads((tmp_path / "l.json").read_text())
     _check_doc(doc, ["random-4"], ["lmpcc"], 2)
     assert "mpcc" in doc["results"]["random-4"]["lmpcc"]["compute_ms"]
+
+
+@pytest.mark.skipif(not (HAVE_MPCC and HAVE_GUIDANCE and
+                         importlib.util.find_spec("services.guidance.plotting") is not None),
+                    reason="guidance or MPCC service not there yet")
+def test_plot_guidance_state_time_view(tmp_path):
+    png = tmp_path / "g.png"
+    out = _gmpcc("plot", "--guidance", "--scenario", "headon-2", "--seed", "0", "--time", "1.0",
+                 "--out", str(png))
+    assert out.returncode == 0, out.stderr
+    assert png.stat().st_size > 20_000
