@@ -10,6 +10,7 @@ KINDS = {
     "codec": "common.commands.bench_transport",       # encode+decode of messages (same module)
     "solver": "common.commands.bench_solver",         # MPCC solver vs Opti + ipopt on recorded inputs
     "guidance": "common.commands.bench_guidance",     # guidance planner stage timings
+    "latency": "common.commands.bench_latency",       # detection -> command, four processes
 }
 LOCKSTEP = "common.commands.bench_lockstep"           # --scenarios/--methods/--runs ...
 

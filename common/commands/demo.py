@@ -55,7 +55,8 @@ METHODS = ("guidance", "lmpcc")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="headon-2", metavar="NAME|FILE",
-                   help="built-in scenario (headon-2, random-N) or a scenario YAML (default %(default)s)")
+                   help="built-in scenario (headon-2, random-N) or a scenario YAML "
+                        "(default %(default)s)")
     p.add_argument("--method", choices=METHODS, default="guidance",
                    help="guidance: Guidance-MPCC; lmpcc: the MPCC alone (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="the run's seed (default %(default)s)")
@@ -79,7 +80,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ids", action="store_true",
                    help="detections without ids (the predictor associates)")
     p.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
-                   help="longest wait for every service to be alive and linked (default %(default)s)")
+                   help="longest wait for every service to be alive and linked "
+                        "(default %(default)s)")
     p.add_argument("--plans-every", type=int, default=10, metavar="N",
                    help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
@@ -132,39 +134,44 @@ def _mpcc_takes_method() -> bool:
     return "method" in {f.name for f in dataclasses.fields(MpccConfig)}
 
 
-def plan_services(args, scenario, world) -> dict:
-    """Names, rates, configs, options and factories of the demo's services (no processes)."""
+def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PLACEMENT),
+                  rates: str | dict = "", configs: list[str] | dict = (),
+                  factories: list[str] | dict = (), overrides: list[str] | dict = ()) -> dict:
+    """Names, rates, configs, options and factories of a mission's services (no processes):
+    the placement's, then `rates` ('guidance=10,mpcc=20'), `configs` (SERVICE=FILE),
+    `factories` (SERVICE=MODULE:FUNCTION) and `overrides` (SERVICE.KEY=VALUE) on top, and the
+    robot bridge options of a mission (`orchestra.bridge_options`). Shared by `gmpcc demo` and
+    `gmpcc bench latency`; raises ConfigError naming a bad item."""
     from common.runtime.orchestra import METHOD_SERVICES, bridge_options
 
-    placement = load_placement(args.placement)
-    names = list(METHOD_SERVICES[args.method])
-    rates = {n: placement.services[n].rate_hz for n in names
-             if n in placement.services and placement.services[n].rate_hz}
-    configs = {n: placement.resolve(placement.services[n].config) for n in names
-               if n in placement.services and placement.services[n].config}
-    factories = {n: placement.services[n].module for n in names
-                 if n in placement.services and placement.services[n].module}
-    options = {n: dict(placement.services[n].options) if n in placement.services else {}
-               for n in names}
-    rates.update(parse_rates(args.rates))
-    configs.update(_pairs(args.config, "--config"))
-    factories.update(_pairs(args.factory, "--factory"))
+    place = load_placement(placement)
+    names = list(METHOD_SERVICES[method])
+    placed = {n: place.services[n] for n in names if n in place.services}
+    out_rates = {n: s.rate_hz for n, s in placed.items() if s.rate_hz}
+    out_configs = {n: place.resolve(s.config) for n, s in placed.items() if s.config}
+    out_factories = {n: s.module for n, s in placed.items() if s.module}
+    options = {n: dict(placed[n].options) if n in placed else {} for n in names}
+    out_rates.update(rates if isinstance(rates, dict) else parse_rates(rates))
+    out_configs.update(configs if isinstance(configs, dict) else _pairs(list(configs), "--config"))
+    out_factories.update(factories if isinstance(factories, dict)
+                         else _pairs(list(factories), "--factory"))
     options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
-    if _mpcc_takes_method() and "mpcc" not in factories:
-        options["mpcc"] = {**options.get("mpcc", {}), "method": args.method}
-    for service, kv in _overrides(args.overrides).items():
+    if _mpcc_takes_method() and "mpcc" not in out_factories:
+        options["mpcc"] = {**options.get("mpcc", {}), "method": method}
+    extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
+    for service, kv in extra.items():
         options.setdefault(service, {}).update(kv)
-    for what, d in (("--rates", rates), ("--config", configs), ("--set", options),
-                    ("--factory", factories)):
+    for what, d in (("--rates", out_rates), ("--config", out_configs), ("--set", options),
+                    ("--factory", out_factories)):
         unknown = sorted(set(d) - set(names))
         if unknown:
             raise ConfigError(what, f"{', '.join(unknown)} not among this method's services "
                                     f"({', '.join(names)})")
-    for n, path in configs.items():
+    for n, path in out_configs.items():
         if not Path(path).is_file():
             raise ConfigError("--config", f"{n}: no such file {path!r}")
-    return {"names": names, "rates_hz": rates, "configs": configs, "options": options,
-            "factories": factories}
+    return {"names": names, "rates_hz": out_rates, "configs": out_configs, "options": options,
+            "factories": out_factories}
 
 
 def _fmt(value, spec: str) -> str:
@@ -226,7 +233,9 @@ def run(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
         world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
-        plan = plan_services(args, scenario, world)
+        plan = plan_services(args.method, scenario, world, placement=args.placement,
+                             rates=args.rates, configs=args.config, factories=args.factory,
+                             overrides=args.overrides)
         if not args.detection_rate > 0:
             raise ConfigError("--detection-rate", "must be positive")
     except ConfigError as exc:
@@ -318,10 +327,10 @@ def _plot(mission, scenario, args, world) -> None:
 
     result = mission.observer.run_result(scenario, args.method, args.seed, mission.record,
                                          plans=mission.plans, road_width_m=scenario.road_width_m)
+    rec = mission.record
     path = plot_run(result, args.plot, title=(
-        f"gmpcc demo (4 processes, real time): {scenario.name}, {args.method}, seed "
-        f"{args.seed}: {mission.record.outcome}"
-        + (f" in {mission.record.duration_s:.2f} s" if mission.record.duration_s else "")
-        + f", min clearance {mission.record.min_clearance_m:.2f} m"
-        + (", COLLISION" if mission.record.collided else "")))
+        f"gmpcc demo ({len(mission.services)} processes, real time): {scenario.name}, "
+        f"{args.method}, seed {args.seed}: {rec.outcome}"
+        + (f" in {rec.duration_s:.2f} s" if rec.duration_s else "")
+        + f", min clearance {rec.min_clearance_m:.2f} m" + (", COLLISION" if rec.collided else "")))
     print(f"gmpcc demo: plot written to {path}", file=sys.stderr)

@@ -7,7 +7,8 @@ The reusable part of `gmpcc demo`, `gmpcc bench latency` and the system tests (t
   command prefix such as `ip netns exec h1` for another network namespace);
 - `ServiceGroup`: starts the services as OS processes (fresh interpreters through `subprocess`,
   never a fork), knows their PIDs, stops them by PID (SIGTERM, then SIGKILL), keeps their logs;
-- `Link`: a Zenoh client session of the orchestrating process (publish, subscribe, liveliness);
+- `Link`: a Zenoh client session of the orchestrating process (publish, subscribe, raw taps with
+  arrival times, liveliness);
 - `DiagCollector`: every `diag/<service>` message, summarised per service over an interval
   (achieved rate, compute ms, overruns, pid);
 - `RunObserver`: outcome, task duration, collisions and clearance from `robot/state` against the
@@ -58,13 +59,13 @@ from common.messages import (MpccPlan, PedestrianDetections, ReferencePath, Robo
                              ServiceDiagnostics)
 from common.runtime.client import Client
 from common.runtime.session import SessionOptions
-from common.runtime.tap import LivelinessWatch
+from common.runtime.tap import LivelinessWatch, Tap
 from common.sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
 from common.sim.scenarios import PedestrianSet, Scenario
 
 log = logging.getLogger("gmpcc.orchestra")
 
-ROOT = Path(__file__).resolve().parent.parent.parent   # the source tree (package installed editable)
+ROOT = Path(__file__).resolve().parent.parent.parent   # the source tree (installed editable)
 SERVICE_ORDER = ("robot_bridge", "predictor", "guidance", "mpcc")
 # the services each method needs (the LMPCC baseline has no guidance planner, as in lockstep)
 METHOD_SERVICES = {"guidance": SERVICE_ORDER,
@@ -325,6 +326,14 @@ class Link(Client):
     def __init__(self, opts: SessionOptions, namespace: str):
         super().__init__(opts, namespace)
         self._watches: list[LivelinessWatch] = []
+        self._taps: list[Tap] = []
+
+    def tap(self, relative_key_expr: str) -> Tap:
+        """Raw (key, payload, receive time) samples of a key, for callers that need arrival
+        times (latency measurements) or decode only some messages."""
+        tap = Tap(self._session, keys.key(self.namespace, relative_key_expr))
+        self._taps.append(tap)
+        return tap
 
     def liveliness(self, relative_key_expr: str = f"{keys.ALIVE_PREFIX}/**") -> LivelinessWatch:
         watch = LivelinessWatch(self._session, keys.key(self.namespace, relative_key_expr))
@@ -332,12 +341,13 @@ class Link(Client):
         return watch
 
     def close(self) -> None:
-        for w in self._watches:
+        for w in [*self._watches, *self._taps]:
             try:
                 w.close()
             except Exception:  # noqa: BLE001 - closing must go on (session already gone)
                 pass
         self._watches.clear()
+        self._taps.clear()
         super().close()
 
 
@@ -640,7 +650,8 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
     every `path_period_s`. Robot states are judged by a `RunObserver` as they arrive. The
     mission ends at success, at a state past the time limit, `grace_s` after the time limit in
     wall time (no states: judged a timeout), or when `stop_event` is set. `on_step(t - t0)` is
-    called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0 keeps every N-th MpccPlan (plots).
+    called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0
+    keeps every N-th MpccPlan (plots).
     A service that exits during the mission raises OrchestraError.
     """
     world = world or WorldConfig()
