@@ -268,6 +268,26 @@ class ZenohRunner:
         self.stop_event.set()
 
 
+def _open_retrying(opts: SessionOptions, stop: threading.Event,
+                   retry_s: float = 0.5) -> zenoh.Session | None:
+    """Open the session; a client whose router is not up yet retries every `retry_s` (Zenoh
+    refuses to open a client session with no router), so services start in any order.
+    None if a stop was requested while waiting."""
+    logged = False
+    while True:
+        try:
+            return open_session(opts)
+        except zenoh.ZError as exc:
+            if opts.mode != "client":
+                raise
+            if not logged:
+                log.warning("no router reachable at %s yet (%s); retrying every %.1f s",
+                            list(opts.connect), exc, retry_s)
+                logged = True
+        if stop.wait(retry_s):
+            return None
+
+
 def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_NAMESPACE, *,
                 rate_hz: float | None = None, name: str | None = None,
                 parent_pid: int | None = None) -> int:
@@ -286,7 +306,9 @@ def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_
             runner.stop()
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    session = open_session(opts)
+    session = _open_retrying(opts, stop_requested)
+    if session is None:
+        return 0
     try:
         runner = ZenohRunner(node, session, namespace, rate_hz=rate_hz, name=name,
                              parent_pid=parent_pid)
