@@ -120,7 +120,7 @@ def test_bench_lmpcc_two_runs(tmp_path):
                     reason="guidance or MPCC service not there yet")
 def test_plot_guidance_state_time_view(tmp_path):
     png = tmp_path / "g.png"
-    out = _gmpcc("plot", "--guidance", "--scenario", "headon-2", "--seed", "0", "--time", "1.0",
+    out = _gmpcc("plot", "--guidance", "--scenario", "headon-2", "--seed", "0", "--time", "0.5",
                  "--out", str(png))
     assert out.returncode == 0, out.stderr
     assert png.stat().st_size > 20_000
