@@ -1,0 +1,302 @@
+"""Two hosts on one machine for the system tests: the robot/laptop split in two network
+namespaces, its service processes, the mission process and the record of a run.
+
+`SplitRun` creates a fresh namespace pair `gm<hex>-robot` / `gm<hex>-laptop` (deploy/netns.sh,
+a unique prefix per run, so tests and helpers running at the same time never share addresses or
+ports), starts the services of deploy/robot.yaml in the robot's namespace and those of
+deploy/laptop.yaml in the laptop's, each as `gmpcc service NAME --placement FILE` in a fresh
+interpreter under `ip netns exec` (which execs: the PID we hold is the service's), and the
+mission process (tests/system/netns_mission.py: the world and the recorder, on the robot's side,
+since this process cannot reach into the namespaces). `close()` stops every process by its PID
+(SIGCONT first, so a frozen one can handle SIGTERM; SIGKILL if it does not exit) and deletes the
+namespaces; tests call it in a finalizer.
+
+From `common.runtime.orchestra` (what `gmpcc demo` runs on): `ServiceGroup` (processes by PID),
+`ServiceSpec` (here started from the placement files, `PlacedService`), `bridge_options` (the
+robot held at rest until the mission's path at t0) and `RunObserver` (outcome, collisions and
+clearance, here over the recorded states).
+
+Every wait is on a condition of the recorded streams with a deadline (`wait`), never a sleep.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from common.config import WorldConfig
+from common.messages import RobotState
+from common.placement import DEPLOY_DIR, load_placement
+from common.runtime.orchestra import RunObserver, ServiceGroup, ServiceSpec, bridge_options
+from common.sim.scenarios import load_scenario
+
+ROOT = DEPLOY_DIR.parent
+NETNS_SH = DEPLOY_DIR / "netns.sh"
+ROBOT_PLACEMENT = DEPLOY_DIR / "robot.yaml"
+LAPTOP_PLACEMENT = DEPLOY_DIR / "laptop.yaml"
+MISSION_LISTEN = "tcp/10.213.0.1:7459"   # the mission process, on the robot's side
+
+
+def have_netns() -> bool:
+    """True if this process may create network namespaces (root and `ip` present)."""
+    if os.geteuid() != 0:
+        return False
+    try:
+        return subprocess.run(["ip", "netns", "list"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+class NetnsPair:
+    """The two namespaces of deploy/netns.sh under one prefix."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self.is_up = False
+
+    def _sh(self, *args: str) -> None:
+        r = subprocess.run(["bash", str(NETNS_SH), *args, self.prefix], capture_output=True,
+                           text=True, timeout=30)
+        if r.returncode != 0:
+            raise RuntimeError(f"netns.sh {' '.join(args)} {self.prefix}: {r.stderr.strip()}")
+
+    def up(self) -> None:
+        self.is_up = True   # before: a half-made pair is still torn down by down()
+        self._sh("up")
+
+    def down(self) -> None:
+        if self.is_up:
+            self._sh("down")
+            self.is_up = False
+
+    def cut(self) -> float:
+        """Take the veth link down; returns the wall time it was down."""
+        self._sh("cut")
+        return time.time()
+
+    def restore(self) -> float:
+        """Bring the link back; returns the wall time just before it was up again."""
+        t = time.time()
+        self._sh("restore")
+        return t
+
+    def argv(self, side: str, argv: list[str]) -> list[str]:
+        return ["ip", "netns", "exec", f"{self.prefix}-{side}", *argv]
+
+
+class RunLog:
+    """The mission's JSON lines, read incrementally; records by kind, in arrival order."""
+
+    KINDS = ("alive", "ready", "t0", "state", "cmd", "plan", "guid", "pred", "diag")
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._offset = 0
+        self._partial = ""
+        self.by_kind: dict[str, list[dict]] = {k: [] for k in self.KINDS}
+
+    def poll(self) -> "RunLog":
+        if not self.path.exists():
+            return self
+        with open(self.path) as f:
+            f.seek(self._offset)
+            chunk = f.read()
+            self._offset = f.tell()
+        lines = (self._partial + chunk).split("\n")
+        self._partial = lines.pop()   # a line not yet complete
+        for line in lines:
+            if line.strip():
+                rec = json.loads(line)
+                self.by_kind.setdefault(rec["k"], []).append(rec)
+        return self
+
+    def __getitem__(self, kind: str) -> list[dict]:
+        return self.by_kind[kind]
+
+    @property
+    def t0(self) -> float | None:
+        return self.by_kind["t0"][0]["t0"] if self.by_kind["t0"] else None
+
+    def alive(self, svc: str) -> bool:
+        events = [e for e in self.by_kind["alive"] if e["svc"] == svc]
+        return bool(events) and events[-1]["alive"]
+
+    def after(self, kind: str, t_s: float, key: str = "t") -> list[dict]:
+        return [r for r in self.by_kind[kind] if r[key] > t_s]
+
+
+@dataclass(frozen=True)
+class PlacedService(ServiceSpec):
+    """A service started from its placement file (`gmpcc service NAME --placement FILE`): the
+    file gives endpoints, rate, lease, options and the Zenoh config (the connect retry settings
+    of deploy/zenoh/split-peer.json5), as `gmpcc launch FILE` would. `options` are further
+    `--set` overrides; `prefix` runs it in a network namespace."""
+
+    placement: str = ""
+
+    def command(self, namespace: str, python: str = sys.executable) -> list[str]:
+        cmd = [*self.prefix, python, "-m", "common.cli", "service", self.name,
+               "--placement", self.placement, "--ns", namespace, "--log-level", self.log_level]
+        for k, v in self.options.items():
+            cmd += ["--set", f"{k}={json.dumps(v)}"]   # JSON is YAML: `--set` reads it back
+        return cmd
+
+
+class SplitRun:
+    """One run of a scenario with the robot/laptop split (see the module docstring).
+
+    `options` are per-service `--set` overrides on top of the placement's; the robot bridge also
+    gets `orchestra.bridge_options(scenario)` (held at rest until the mission's path at t0).
+    """
+
+    def __init__(self, log_dir: Path, scenario: str = "headon-2", seed: int = 0,
+                 options: dict[str, dict] | None = None):
+        self.log_dir = Path(log_dir)
+        self.scenario_name = scenario
+        self.scenario = load_scenario(scenario)
+        self.seed = seed
+        self.peds = self.scenario.instantiate(seed)
+        self.world = WorldConfig()
+        tag = uuid.uuid4().hex[:8]
+        self.net = NetnsPair(f"gm{tag}")
+        self.ns = f"t{tag}"                       # key namespace, unique as well
+        opts = options or {}
+        self.robot = load_placement(ROBOT_PLACEMENT)
+        self.laptop = load_placement(LAPTOP_PLACEMENT)
+        specs = []
+        for side, placement in (("robot", self.robot), ("laptop", self.laptop)):
+            for name in placement.services:
+                extra = dict(bridge_options(self.scenario, self.world)) if name == "robot_bridge" else {}
+                extra.update(opts.get(name, {}))
+                specs.append(PlacedService(
+                    name=name, listen=tuple(placement.services[name].listen), options=extra,
+                    prefix=tuple(self.net.argv(side, [])), placement=placement.source,
+                    log_level="WARNING"))
+        self.group = ServiceGroup(specs, self.ns, self.log_dir)
+        self.mission: subprocess.Popen | None = None
+        self.log = RunLog(self.log_dir / f"mission-{tag}.jsonl")
+        self.path_end_x_m = float(self.scenario.waypoints_m[-1, 0])
+
+    # --- processes ----------------------------------------------------------------------------
+    @property
+    def procs(self) -> dict[str, subprocess.Popen]:
+        return self.group.procs
+
+    def start_service(self, name: str) -> subprocess.Popen:
+        """Start (or restart) one service on its host; returns its process."""
+        self.group.start([name])
+        return self.group.procs[name]
+
+    def _mission_argv(self) -> list[str]:
+        argv = [sys.executable, "-m", "tests.system.netns_mission", "--ns", self.ns,
+                "--scenario", self.scenario_name, "--seed", str(self.seed),
+                "--wait-for", ",".join(self.group.names),
+                "--zenoh-config", str(self.robot.resolve(self.robot.zenoh_config)),
+                "--listen", MISSION_LISTEN]
+        for ep in dict.fromkeys(self.robot.listen_endpoints() + self.laptop.listen_endpoints()):
+            if not ep.startswith("tcp/127."):   # the other host's loopback is not reachable
+                argv += ["--connect", ep]
+        return argv
+
+    def start(self, up_timeout_s: float = 60.0) -> float:
+        """Namespaces, the four services and the mission; returns t0 (the mission start)."""
+        self.net.up()
+        self.group.start()
+        with open(self.log.path, "w") as out, open(self.log_dir / "mission.log", "w") as err:
+            self.mission = subprocess.Popen(self.net.argv("robot", self._mission_argv()),
+                                            cwd=ROOT, stdin=subprocess.DEVNULL, stdout=out,
+                                            stderr=err)
+        self.wait(lambda: self.log.t0 is not None, up_timeout_s,
+                  "every service up and linked (t0)")
+        return self.log.t0
+
+    def signal(self, name: str, sig: int) -> float:
+        """Send `sig` to a service by its PID; returns the wall time just before."""
+        t = time.time()
+        os.kill(self.group.procs[name].pid, sig)
+        return t
+
+    def kill(self, name: str) -> float:
+        """SIGKILL a service (no clean shutdown: its token vanishes with its transport)."""
+        t = self.signal(name, signal.SIGKILL)
+        self.group.procs[name].wait(10)
+        return t
+
+    def close(self) -> None:
+        """Stop every process this run started, by PID, then delete the namespaces."""
+        try:
+            if self.mission is not None and self.mission.poll() is None:
+                self.mission.terminate()
+                try:
+                    self.mission.wait(10)
+                except subprocess.TimeoutExpired:
+                    self.mission.kill()
+                    self.mission.wait(5)
+            self.group.stop()
+        finally:
+            self.net.down()
+
+    # --- waiting and judging ------------------------------------------------------------------
+    def wait(self, condition, timeout_s: float, message: str):
+        """Poll the record until `condition()` is truthy (returned) or the deadline passes
+        (AssertionError naming what was awaited); fails early if a process died unasked."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.log.poll()
+            value = condition()
+            if value:
+                return value
+            if self.mission is not None and self.mission.poll() is not None:
+                raise AssertionError(f"mission process exited while waiting for {message}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {message}; "
+                                     f"logs in {self.log_dir}")
+            time.sleep(0.02)
+
+    def last_state(self) -> dict | None:
+        states = self.log["state"]
+        return states[-1] if states else None
+
+    def robot_x(self) -> float:
+        s = self.last_state()
+        return s["x"] if s else 0.0
+
+    def finished(self) -> bool:
+        """The robot is past the end of the reference path (EXPERIMENTS.md: success)."""
+        return self.robot_x() > self.path_end_x_m
+
+    def observer(self) -> RunObserver:
+        """The run judged so far (orchestra.RunObserver: success, collisions, clearance at every
+        state and in between, against the true pedestrians at t - t0)."""
+        obs = RunObserver(self.peds, self.scenario.waypoints_m, self.log.t0,
+                          self.scenario.time_limit_s, self.world)
+        for s in self.log["state"]:
+            obs.add_state(RobotState(stamp_s=s["t"], x_m=s["x"], y_m=s["y"],
+                                     heading_rad=s["h"], v_mps=s["v"], omega_radps=s["w"]))
+        return obs
+
+    def min_clearance_m(self) -> float:
+        return float(self.observer().min_clearance_m) if self.log.t0 is not None else float("inf")
+
+    def first(self, kind: str, after_s: float, pred, key: str = "t") -> dict | None:
+        """The first record of `kind` stamped after `after_s` for which pred(record) holds."""
+        for r in self.log[kind]:
+            if r[key] > after_s and pred(r):
+                return r
+        return None
+
+    def summary(self) -> str:
+        """A short account of the run for assertion messages and -s output."""
+        s = self.last_state()
+        plans = self.log["plan"]
+        methods = {}
+        for p in plans:
+            methods[p["m"]] = methods.get(p["m"], 0) + 1
+        return (f"x={s['x'] if s else float('nan'):.2f} states={len(self.log['state'])} "
+                f"plans={methods} min_clearance={self.min_clearance_m():.3f} m logs={self.log_dir}")
