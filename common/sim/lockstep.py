@@ -87,14 +87,6 @@ class RunResult:
     guidance: list = field(default_factory=list)
 
 
-def node_config(node: Node) -> dict | None:
-    """A node's configuration as a dict (its `config` dataclass), for the record of a bench."""
-    cfg = getattr(node, "config", None)
-    if cfg is not None and dataclasses.is_dataclass(cfg):
-        return dataclasses.asdict(cfg)
-    return None
-
-
 def base_step_s(rates_hz: list[float], max_step_s: float) -> float:
     """The largest step [s] that divides every period 1/rate and is at most max_step_s.
 
@@ -130,7 +122,7 @@ class LockstepSim:
         self.planners = planners or Planners(method, self.world, self.config_paths, self.overrides)
         self.path = Polyline(scenario.waypoints_m)
         self.contexts: dict[str, BusContext] = {}
-        self._run_nodes: list[Node] = []
+        self._own: list[Node] = []    # this run's bridge and predictor (the planners are shared)
 
     def _bridge_and_predictor(self) -> list[Node]:
         """A fresh robot bridge (robot at the path's start, heading along it, at rest;
@@ -155,12 +147,15 @@ class LockstepSim:
     @property
     def nodes(self) -> dict[str, Node]:
         """The nodes of the current (or last) run by name."""
-        return {n.name: n for n in (self._run_nodes or self.planners.nodes)}
+        return {n.name: n for n in self._own + self.planners.nodes}
+
+    def _close_own(self) -> None:
+        for n in self._own:
+            n.close()
+        self._own = []
 
     def close(self) -> None:
-        for n in self._run_nodes[:2]:
-            if n not in self.planners.nodes:
-                n.close()
+        self._close_own()
         self.planners.close()
 
     def run(self, seed: int, stop_at_s: float | None = None) -> RunResult:
@@ -169,11 +164,9 @@ class LockstepSim:
         self.planners.reset(seed)
         peds = self.scenario.instantiate(seed)
         bus = Bus(through_codec=opt.through_codec)
-        for n in self._run_nodes:
-            if n not in self.planners.nodes:
-                n.close()
-        nodes = self._bridge_and_predictor() + list(self.planners.nodes)
-        self._run_nodes = nodes
+        self._close_own()
+        self._own = self._bridge_and_predictor()
+        nodes = self._own + list(self.planners.nodes)
         self.contexts = {n.name: BusContext(n, bus) for n in nodes}
         robot = _sim_robot(nodes[0])
 

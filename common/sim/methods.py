@@ -76,12 +76,13 @@ class Planners:
             raise ValueError(f"unknown method {self.method!r} (one of {', '.join(METHODS)})")
         self._builders = self._make_builders()
         self.nodes = [build() for build in self._builders]
+        self._used = [False] * len(self.nodes)   # a node fresh from its builder needs no reset
 
     def _make_builders(self) -> list:
         m, w, paths = self.method, self.world, self.config_paths
 
-        def service(name, **kw):
-            return build_service_node(name, paths.get(name), w, **{**kw, **self.overrides.get(name, {})})
+        def service(name):
+            return build_service_node(name, paths.get(name), w, **self.overrides.get(name, {}))
         if m == "straight":
             from common.sim.pursuit import PursuitNode
             return [lambda: PursuitNode(w.robot)]
@@ -96,16 +97,13 @@ class Planners:
         raise AssertionError(m)
 
     def reset(self, seed: int) -> None:
+        """Prepare every node for a run with `seed` (and mark them used by it)."""
         for i, node in enumerate(self.nodes):
-            if not reset_node(node, seed):
+            if not reset_node(node, seed) and self._used[i]:
                 # no reset: a fresh node is the only way to be sure nothing carries over
                 node.close()
                 self.nodes[i] = self._builders[i]()
-
-    def configs(self) -> dict:
-        """The configuration of each node (dataclasses as dicts) for the bench JSON."""
-        from common.sim.lockstep import node_config
-        return {n.name: node_config(n) for n in self.nodes}
+            self._used[i] = True
 
     def close(self) -> None:
         for n in self.nodes:
