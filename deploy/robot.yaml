@@ -20,3 +20,10 @@ services:
     host: robot
     rate_hz: 20           # the control rate h = 0.05 s
     listen: [tcp/10.213.0.1:7454, tcp/127.0.0.1:7454]
+    options:
+      # guidance older than this -> LMPCC on the reference path (a dead, frozen or unreachable
+      # guidance planner; docs/faults.md). The switch comes at the first MPCC tick after the
+      # last trajectory's stamp + this limit: with the MPCC's default 0.5 s it came 0.51-0.54 s
+      # after the last trajectory (measured), more than the 0.5 s allowed after a crash that
+      # strikes just after one; 0.3 s (3 missed periods of the 10 Hz guidance) keeps it well within
+      guidance_max_age_s: 0.3
