@@ -52,7 +52,7 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
     planner = GuidancePlanner(config, world)
     k_pred = config.horizon_steps
     stage_ms = {s: [] for s in STAGES}
-    wall_ms, counts = [], {"guards": [], "connectors": [], "trajectories": []}
+    wall_ms, cpu_ms, counts = [], [], {"guards": [], "connectors": [], "trajectories": []}
     failures = switches = iterations = 0
     for run in range(runs):
         peds = scenario.instantiate(seed + run)
@@ -67,13 +67,15 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
                                          fut, peds.velocities_mps, np.zeros((peds.count, k_pred + 1, 2, 2)))
             speed = float(np.linalg.norm(v))
             heading = float(np.arctan2(v[1], v[0])) if speed > 1e-6 else 0.0
-            tic = time.perf_counter()
+            tic, cpu_tic = time.perf_counter(), time.thread_time()
             res = planner.step(RobotState(t, float(x[0]), float(x[1]), heading, speed), pred, path, t)
             wall = (time.perf_counter() - tic) * 1e3
+            cpu = (time.thread_time() - cpu_tic) * 1e3
             tr = res.trajectories
             if k >= warmup:
                 iterations += 1
                 wall_ms.append(wall)
+                cpu_ms.append(cpu)
                 for s in STAGES:
                     stage_ms[s].append(res.stats[f"ms_{s}"])
                 for c in counts:
@@ -91,10 +93,14 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
             if x[0] > scenario.waypoints_m[-1, 0]:
                 break
     w = np.asarray(wall_ms)
+    c = np.asarray(cpu_ms)
     return {
         "scenario": name, "runs": runs, "iterations": iterations,
         "compute_ms": {"p50": float(np.percentile(w, 50)), "p95": float(np.percentile(w, 95)),
                        "max": float(w.max()), "mean": float(w.mean())},
+        # CPU time of the planner's thread: on a shared machine wall time includes waiting for a core
+        "cpu_ms": {"p50": float(np.percentile(c, 50)), "p95": float(np.percentile(c, 95)),
+                   "max": float(c.max()), "mean": float(c.mean())},
         "stage_ms_p50": {s: float(np.percentile(v_, 50)) for s, v_ in stage_ms.items()},
         "stage_ms_mean": {s: float(np.mean(v_)) for s, v_ in stage_ms.items()},
         "mean_counts": {c: float(np.mean(v_)) for c, v_ in counts.items()},
@@ -110,18 +116,19 @@ def run(args, kind: str) -> int:
     print(f"guidance bench: N_PRM {config.horizon_steps}, max_samples {config.max_samples}, "
           f"multi_goal {config.multi_goal}, propagation {config.propagation}; oracle predictions, "
           f"kinematic follow, {args.runs} runs x {args.steps} steps")
-    header = (f"{'scenario':<11} {'p50':>6} {'p95':>6} {'max':>6} | " + " ".join(f"{s[:6]:>6}" for s in STAGES[:-1])
+    header = (f"{'scenario':<11} {'p50':>6} {'p95':>6} {'max':>6} {'cpu50':>6} {'cpu95':>6} | " + " ".join(f"{s[:6]:>6}" for s in STAGES[:-1])
               + f" | {'guards':>6} {'conn':>5} {'traj':>5} {'fail':>5} {'switch':>6}")
     print(header)
     for name in args.scenarios:
         r = run_scenario(name, args.runs, args.seed, args.steps, args.warmup, config)
         results.append(r)
         c, st, mc = r["compute_ms"], r["stage_ms_p50"], r["mean_counts"]
-        print(f"{name:<11} {c['p50']:6.2f} {c['p95']:6.2f} {c['max']:6.2f} | "
+        cpu = r["cpu_ms"]
+        print(f"{name:<11} {c['p50']:6.2f} {c['p95']:6.2f} {c['max']:6.2f} {cpu['p50']:6.2f} {cpu['p95']:6.2f} | "
               + " ".join(f"{st[s]:6.2f}" for s in STAGES[:-1])
               + f" | {mc['guards']:6.1f} {mc['connectors']:5.1f} {mc['trajectories']:5.2f} "
                 f"{r['failures']:5d} {r['selected_id_switches']:6d}")
-    print("(compute ms of one step; stage columns are per-stage p50 ms; counts are means per step;"
+    print("(p50/p95/max: wall ms of one step; cpu50/cpu95: the planner thread's CPU ms; stage columns are per-stage p50 ms; counts are means per step;"
           " fail = steps without a trajectory)")
     if args.json:
         with open(args.json, "w") as fh:

@@ -51,6 +51,7 @@ class StateTimeObstacles:
         # o(t) = o_0 + v t, exactly what the grid interpolation gives for them
         v0 = self._step_velocity[:, :1, :]
         self._cv_velocity = v0[:, 0, :] if np.allclose(self._step_velocity, v0, atol=1e-9) else None
+        self._p0 = pos[:, 0, :]
         self._cache: dict = {}
 
     @classmethod
@@ -75,6 +76,8 @@ class StateTimeObstacles:
         extrapolated before 0 and after the last step."""
         t = np.asarray(t_s, dtype=float)
         if self._cv_velocity is not None:
+            if t.ndim == 1:
+                return self._p0[:, None, :] + self._cv_velocity[:, None, :] * t[None, :, None]
             shape = (self.count,) + t.shape + (2,)
             return (self.positions_m[:, 0, :].reshape((self.count,) + (1,) * t.ndim + (2,))
                     + self._cv_velocity.reshape((self.count,) + (1,) * t.ndim + (2,))
@@ -122,8 +125,8 @@ class StateTimeObstacles:
         b = np.asarray(b, dtype=float).reshape(-1, 3)
         if self.count == 0:
             return np.full((a.shape[0], 0), np.inf)
-        oa = self.positions_at(a[:, 2])                       # (n, M, 2)
-        ob = self.positions_at(b[:, 2])
+        o = self.positions_at(np.concatenate([a[:, 2], b[:, 2]]))   # one call for both ends
+        oa, ob = o[:, :a.shape[0]], o[:, a.shape[0]:]             # (n, M, 2) each
         d_cv = closest_on_relative_motion(a[None, :, :2] - oa, b[None, :, :2] - ob).T  # (M, n)
         if mode == "cv":
             return d_cv

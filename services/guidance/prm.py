@@ -19,7 +19,7 @@ import numpy as np
 
 from common.geometry import Polyline
 from services.guidance.obstacles import StateTimeObstacles
-from services.guidance.topology import TopologyComparator, path_length_m
+from services.guidance.topology import TopologyComparator
 
 GUARD = "guard"
 CONNECTOR = "connector"
@@ -280,9 +280,12 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
                     settings.start_accel_min_time_s))):
             graph.rejected_dynamics += 1
             continue
-        tau = np.stack([pa, x, pb])                                             # Path(L0, x, L1)
+        tau = np.array([pal, xl, pbl])                                          # Path(L0, x, L1)
+        c_t = settings.length_time_scale_mps
+        length = (math.sqrt((xl[0] - pal[0]) ** 2 + (xl[1] - pal[1]) ** 2 + (c_t * (xl[2] - pal[2])) ** 2)
+                  + math.sqrt((pbl[0] - xl[0]) ** 2 + (pbl[1] - xl[1]) ** 2 + (c_t * (pbl[2] - xl[2])) ** 2))
         node = PrmNode(x.copy(), CONNECTOR, (ga, gb), cand_ids[i], goal_index,  # InitializeConnector
-                       tau, path_length_m(tau, settings.length_time_scale_mps))
+                       tau, length)                     # length = topology.path_length_m(tau, c_t)
         neighbours = shared.setdefault((ga, gb), [])
         distinct = True
         if neighbours:

@@ -51,15 +51,15 @@ def geometric_points(path_xyt: np.ndarray, times_s: np.ndarray) -> np.ndarray:
 
 
 def velocity_points(qbar: np.ndarray, dt_s: float, v_ref_mps: float) -> np.ndarray:
-    """Q^v (P, 2): the path driven at v_ref along the directions of the geometric trajectory."""
+    """Q^v (P, 2): the path driven at v_ref along the directions of the geometric trajectory
+    (a standing step keeps the last direction; before any motion, +x)."""
     v = np.diff(qbar, axis=0) / dt_s
     speed = np.linalg.norm(v, axis=1)
-    direction = np.zeros_like(v)
-    last = np.array([1.0, 0.0])
-    for i in range(v.shape[0]):            # P - 1 steps: a tiny loop, carries the last direction
-        if speed[i] > 1e-6:
-            last = v[i] / speed[i]
-        direction[i] = last
+    moving = speed > 1e-6
+    # forward-fill the last moving step's direction (vectorised: index of the last moving step)
+    last = np.maximum.accumulate(np.where(moving, np.arange(v.shape[0]), -1))
+    unit = np.where(moving[:, None], v / np.maximum(speed, 1e-6)[:, None], 0.0)
+    direction = np.where((last >= 0)[:, None], unit[np.maximum(last, 0)], np.array([1.0, 0.0]))
     qv = np.empty_like(qbar)
     qv[0] = qbar[0]
     qv[1:] = qbar[0] + np.cumsum(v_ref_mps * direction * dt_s, axis=0)
@@ -79,17 +79,8 @@ class PointsProblem:
 
     def obstacle_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """Sum over obstacles of H_ij (P, 2, 2) and f_ij (P, 2) per control point (see module doc)."""
-        p = self.qbar.shape[0]
-        if self.obstacles_m.shape[0] == 0 or self.weights.obstacle_weight == 0:
-            return np.zeros((p, 2, 2)), np.zeros((p, 2))
-        a = self.qbar[None] - self.obstacles_m                     # (n, P, 2)
-        d = np.linalg.norm(a, axis=2)
-        active = (d > 1e-6) & (d < self.weights.obstacle_range_m)
-        n = np.where(active[..., None], a / np.maximum(d, 1e-6)[..., None], 0.0)
-        w = np.where(active, np.exp(-(d - self.radius_m)), 0.0)
-        h = 0.5 * w[..., None, None] * n[..., :, None] * n[..., None, :]     # (n, P, 2, 2)
-        f = -(w * (1.0 + d))[..., None] * n - 2.0 * np.einsum("npij,npj->npi", h, self.obstacles_m)
-        return h.sum(axis=0), f.sum(axis=0)
+        h, f = obstacle_terms_batch(self.qbar[None], self.obstacles_m, self.radius_m, self.weights)
+        return h[0], f[0]
 
     def cost(self, q_free: np.ndarray) -> float:
         """J_points for free points Q_1..Q_{P-1} (flattened (P-1)*2), written term by term."""
@@ -104,6 +95,25 @@ class PointsProblem:
                      + wt.obstacle_weight * j_obst + wt.velocity_weight * j_vel)
 
 
+def obstacle_terms_batch(qbar: np.ndarray, obstacles_m: np.ndarray, radius_m: float,
+                         weights: SmoothingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Sum over obstacles j of H_ij (M, P, 2, 2) and f_ij (M, P, 2) for control points Qbar
+    (M, P, 2) of M trajectories against the same obstacle centres (n, P, 2):
+    H = w n n^T / 2, f = -w (1 + dbar) n - 2 H o, n = (Qbar - o) / dbar, w = exp(-(dbar - R))."""
+    m, p = qbar.shape[:2]
+    if obstacles_m.shape[0] == 0 or weights.obstacle_weight == 0:
+        return np.zeros((m, p, 2, 2)), np.zeros((m, p, 2))
+    a = qbar[:, None] - obstacles_m[None]                             # (M, n, P, 2)
+    d = np.sqrt(a[..., 0] ** 2 + a[..., 1] ** 2)
+    active = (d > 1e-6) & (d < weights.obstacle_range_m)
+    n = np.where(active[..., None], a / np.maximum(d, 1e-6)[..., None], 0.0)
+    w = np.where(active, np.exp(-(d - radius_m)), 0.0)
+    h = 0.5 * w[..., None, None] * n[..., :, None] * n[..., None, :]   # (M, n, P, 2, 2)
+    # 2 H o = w n (n . o)
+    f = -(w * (1.0 + d))[..., None] * n - (w * np.einsum("mnpi,npi->mnp", n, obstacles_m))[..., None] * n
+    return h.sum(axis=1), f.sum(axis=1)
+
+
 @lru_cache(maxsize=16)
 def _smoothness_blocks(p: int) -> tuple[np.ndarray, np.ndarray]:
     """Second-difference matrix D ((P-2) x P) split into the column of Q_0 and the free columns."""
@@ -115,6 +125,8 @@ def _smoothness_blocks(p: int) -> tuple[np.ndarray, np.ndarray]:
 
 def solve_points_batch(problems: list[PointsProblem]) -> np.ndarray:
     """Closed-form minimisers (M, P, 2) of J_points (Q_0 fixed), one batched linear solve.
+    The problems share the control-point count and the weights; sharing the obstacle array too
+    (one iteration's) lets the obstacle terms be computed in one batch.
 
     With q the free points interleaved [x1, y1, x2, y2, ...], J = q^T Pq q + g^T q + c, so the
     minimiser solves 2 Pq q = -g. Pq is the same for every trajectory except the 2x2 obstacle
@@ -128,18 +140,23 @@ def solve_points_batch(problems: list[PointsProblem]) -> np.ndarray:
     base = (wt.geometric_weight + wt.velocity_weight) * np.eye(2 * (p - 1)) \
         + wt.smoothness_weight * np.kron(df.T @ df, eye2)
     mats = np.repeat(base[None], len(problems), axis=0)
-    rhs = np.empty((len(problems), 2 * (p - 1)))
+    qbar = np.stack([pr.qbar for pr in problems])                     # (M, P, 2)
+    qv = np.stack([pr.qv for pr in problems])
+    first = problems[0]
+    if all(pr.obstacles_m is first.obstacles_m and pr.radius_m == first.radius_m for pr in problems):
+        h, f = obstacle_terms_batch(qbar, first.obstacles_m, first.radius_m, wt)
+    else:   # different obstacles per problem (not the planner's case): one at a time
+        terms = [pr.obstacle_terms() for pr in problems]
+        h, f = np.stack([t[0] for t in terms]), np.stack([t[1] for t in terms])
     idx = np.arange(p - 1)
-    for m, pr in enumerate(problems):
-        h, f = pr.obstacle_terms()
-        for r in range(2):
-            for c in range(2):
-                mats[m, 2 * idx + r, 2 * idx + c] += wt.obstacle_weight * h[1:, r, c]
-        q0 = pr.qbar[0]
-        g = (-2.0 * wt.geometric_weight * pr.qbar[1:] - 2.0 * wt.velocity_weight * pr.qv[1:]
-             + wt.obstacle_weight * f[1:]
-             + 2.0 * wt.smoothness_weight * (df.T @ d0)[:, None] * q0[None, :])
-        rhs[m] = -g.reshape(-1)
+    for r in range(2):
+        for c in range(2):
+            mats[:, 2 * idx + r, 2 * idx + c] += wt.obstacle_weight * h[:, 1:, r, c]
+    q0 = qbar[:, 0]                                                   # (M, 2)
+    g = (-2.0 * wt.geometric_weight * qbar[:, 1:] - 2.0 * wt.velocity_weight * qv[:, 1:]
+         + wt.obstacle_weight * f[:, 1:]
+         + 2.0 * wt.smoothness_weight * (df.T @ d0)[None, :, None] * q0[:, None, :])
+    rhs = -g.reshape(len(problems), -1)
     q = np.linalg.solve(2.0 * mats, rhs[..., None])[..., 0]
     out = np.empty((len(problems), p, 2))
     out[:, 0] = [pr.qbar[0] for pr in problems]

@@ -83,18 +83,27 @@ class UvdComparator(TopologyComparator):
             s = self._s_cache[n] = np.linspace(0.0, 1.0, n)
         return s
 
+    @staticmethod
+    def _sampled(path: np.ndarray, s: np.ndarray, obstacles: StateTimeObstacles) -> np.ndarray:
+        """sample_path(path, s), memoised for this iteration in the obstacles' cache: a connector
+        is compared with every later sample that sees the same two guards. The cache holds the
+        path itself, so its id cannot be reused by another array while the entry lives."""
+        key = ("uvd-path", id(path), s.size)
+        hit = obstacles._cache.get(key)
+        if hit is not None and hit[0] is path:
+            return hit[1]
+        pts = sample_paths(path[None], s)[0]
+        obstacles._cache[key] = (path, pts)
+        return pts
+
     def equivalent_many(self, path, others, obstacles):
         if not others:
             return np.zeros(0, dtype=bool)
         if obstacles.count == 0:
             return np.ones(len(others), dtype=bool)
         s = self.check_s(path[-1, 2] - path[0, 2])
-        if all(o.shape == path.shape for o in others):
-            pts = sample_paths(np.stack([path, *others]), s)              # (1 + m, k, 3)
-            pa, pb = pts[0], pts[1:]
-        else:
-            pa = sample_path(path, s)
-            pb = np.stack([sample_path(o, s) for o in others])
+        pa = sample_paths(path[None], s)[0]                               # (k, 3)
+        pb = np.stack([self._sampled(o, s, obstacles) for o in others])   # (m, k, 3)
         if np.all(np.abs(pb[:, :, 2] - pa[None, :, 2]) < 1e-9):
             # common times: every line lies in one time slice, against the discs at that instant
             key = ("uvd", s.size, round(float(pa[0, 2]), 9), round(float(pa[-1, 2]), 9))
