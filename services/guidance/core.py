@@ -179,8 +179,12 @@ class GuidancePlanner:
         polyline = self._path(path)
         v_ref = path.v_ref_mps if path.v_ref_mps > 0 else self.world.v_ref_mps
         lateral_max = max(0.5 * path.road_width_m - self.world.robot.radius_m, 0.0)
-        start = np.array([state.x_m, state.y_m, 0.0])
         v0 = state.v_mps * np.array([np.cos(state.heading_rad), np.sin(state.heading_rad)])
+        # the state was measured at its stamp: move it to now at its velocity (a state older than
+        # the horizon is taken as it is rather than extrapolated far)
+        age = now_s - state.stamp_s
+        lead = v0 * age if 0.0 < age < horizon_full_s else np.zeros(2)
+        start = np.array([state.x_m + lead[0], state.y_m + lead[1], 0.0])
         elapsed = 0.0 if self._previous_now_s is None else max(now_s - self._previous_now_s, 0.0)
         ms["obstacles"] = _lap(tic)
 

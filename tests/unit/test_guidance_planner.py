@@ -173,3 +173,50 @@ def test_node_on_bus_publishes_through_codec():
     assert len(got) == 1 and got[0].stamp_s == 0.1 and got[0].count >= 1
     extra = node.diagnostics_extra()
     assert {"guards", "connectors", "trajectories", "ms_prm", "ms_total"} <= set(extra)
+
+
+def test_state_is_moved_to_now_by_its_velocity():
+    res = GuidancePlanner(load_config(), WorldConfig()).step(
+        RobotState(0.9, 1.0, 0.0, 0.0, 2.0), None, PATH, 1.0)
+    assert np.allclose(res.trajectories.positions_m[0, 0], [1.2, 0.0])
+
+
+@pytest.mark.parametrize("overrides", [{"sampling": "box"}, {"segment_check": "piecewise"},
+                                       {"multi_goal": True}])
+def test_options_find_both_sides(overrides):
+    planner = GuidancePlanner(load_config(**overrides), WorldConfig())
+    for k in range(6):
+        res = planner.step(RobotState(k * 0.05, 0.0, 0.0, 0.0, 0.0), headon_predictions(k * 0.05),
+                           PATH, k * 0.05, debug=True)
+        sides = {passing_side(res.trajectories, i, k * 0.05) for i in range(res.trajectories.count)}
+        if sides == {-1, 1}:
+            break
+    assert sides == {-1, 1}
+    if overrides.get("multi_goal"):
+        goals = res.debug["goals_xyt"]
+        assert goals.shape[0] > 1 and np.allclose(goals[:, 2], 6.0)
+        assert np.allclose(goals[0], [12.0, 0.0, 6.0])           # the preferred goal first
+
+
+def test_goal_projected_sideways_and_horizon_reduced():
+    # a pedestrian standing on the preferred goal (12, 0): the goal moves to the nearest free point
+    pos = np.tile([12.0, 0.0], (1, 121, 1))
+    pred = PedestrianPredictions(0.0, 0.05, 0.3, np.arange(1), pos, np.zeros((1, 2)), np.zeros((1, 121, 2, 2)))
+    res = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0,
+                                                             debug=True)
+    g = res.debug["goals_xyt"][0]
+    assert g[0] == pytest.approx(12.0) and abs(g[1]) == pytest.approx(0.7, abs=1e-9)
+    # a wall of pedestrians across the whole road at x = 12 at t = 6: the horizon is reduced
+    ys = np.linspace(-3.0, 3.0, 11)
+    wall = np.repeat(np.column_stack([np.full(11, 12.0), ys])[:, None], 121, axis=1)
+    pred = PedestrianPredictions(0.0, 0.05, 0.3, np.arange(11), wall, np.zeros((11, 2)), np.zeros((11, 121, 2, 2)))
+    res = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0)
+    assert res.stats["attempts"] >= 2 and res.stats["horizon_s"] < 6.0
+    assert res.trajectories.count >= 1 and res.trajectories.positions_m.shape[1] == 121
+
+
+def test_time_limit_stops_sampling():
+    cfg = load_config(time_limit_ms=0.001, max_samples=200)
+    res = GuidancePlanner(cfg, WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), headon_predictions(0.0),
+                                                   PATH, 0.0)
+    assert res.stats["samples"] < 200
