@@ -180,7 +180,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     publish_det = link.publisher(keys.PEDS_DETECTIONS)
     publish_path = link.publisher(keys.PATH_REFERENCE)
     ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, watch=watch,
-                         diag_inbox=diag_inbox)
+                         diag_inbox=diag_inbox, stop_event=stop_event)
 
     peds = scenario.instantiate(seed)
     ids = np.arange(peds.count, dtype=np.int64)

@@ -191,6 +191,13 @@ def timing_table(services: dict) -> str:
     return "\n".join(rows)
 
 
+def _own_cpu_s() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict:
     """The JSON document of a finished demo run."""
     from common.runtime.orchestra import TIMED_COMPONENTS
@@ -221,6 +228,8 @@ def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict
             "detections_sent": mission.detections_sent, "paths_sent": mission.paths_sent,
             "states_received": mission.states_received, "clearance_checks": obs.checks,
             "time_limit_s": scenario.time_limit_s,
+            # this process only (the services are measured by their diagnostics)
+            "demo_cpu_s": round(_own_cpu_s(), 3),
         },
     }
 

@@ -77,7 +77,7 @@ TIMED_COMPONENTS = ("predictor", "guidance", "mpcc")
 # bridge -> planners and predictor -> planners (both publish every tick even before t0). Inputs a
 # service does not have are ignored.
 READY_INPUTS = {"guidance": ("state", "predictions"), "mpcc": ("state", "predictions")}
-ERROR = "error"   # a mission that could not be judged (a service died, no robot state)
+INTERRUPTED = "interrupted"   # outcome of a mission stopped from outside before its end
 
 
 class OrchestraError(RuntimeError):
@@ -307,9 +307,11 @@ class ServiceGroup:
         return SessionOptions(mode="peer", connect=self.listen_endpoints(), listen=tuple(listen),
                               lease_ms=lease_ms)
 
-    def check_running(self) -> None:
-        """Raise OrchestraError naming a service that exited, with its log's last lines."""
-        dead = self.exited()
+    def check_running(self, tolerate: Iterable[str] = ()) -> None:
+        """Raise OrchestraError naming a service that exited (other than those in
+        `tolerate`), with its log's last lines."""
+        tolerate = set(tolerate)
+        dead = {n: rc for n, rc in self.exited().items() if n not in tolerate}
         if dead:
             name, rc = next(iter(dead.items()))
             raise OrchestraError(f"service {name} exited with code {rc}; its log "
@@ -575,11 +577,11 @@ def bridge_options(scenario: Scenario, world: WorldConfig | None = None) -> dict
 
 def wait_ready(group: ServiceGroup, link: Link, diag: DiagCollector, *, timeout_s: float = 90.0,
                ready_inputs: dict | None = None, watch: LivelinessWatch | None = None,
-               diag_inbox=None) -> float:
+               diag_inbox=None, stop_event: threading.Event | None = None) -> float:
     """Wait until every service of the group holds its liveliness token, has published
     diagnostics, and shows traffic on its `ready_inputs` (default READY_INPUTS); returns the
     seconds it took. Raises OrchestraError if a service exits or the deadline passes (the
-    message names what was missing)."""
+    message names what was missing) or `stop_event` is set."""
     ready_inputs = READY_INPUTS if ready_inputs is None else ready_inputs
     watch = watch or link.liveliness()
     diag_inbox = diag_inbox or link.subscribe(f"{keys.DIAG_PREFIX}/**", ServiceDiagnostics)
@@ -605,6 +607,8 @@ def wait_ready(group: ServiceGroup, link: Link, diag: DiagCollector, *, timeout_
         return out
 
     while True:
+        if stop_event is not None and stop_event.is_set():
+            raise OrchestraError("interrupted while waiting for the services")
         for key, is_alive, _t in watch.changes():
             if key.startswith(prefix):
                 alive[key[len(prefix):]] = is_alive
@@ -641,7 +645,8 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
                 grace_s: float = 3.0, plan_every: int = 0,
                 on_step: Callable[[float], None] | None = None,
                 on_start: Callable[[float], None] | None = None,
-                stop_event: threading.Event | None = None) -> MissionResult:
+                stop_event: threading.Event | None = None,
+                tolerate_exits: Iterable[str] = ()) -> MissionResult:
     """Wait until the group is ready, start the mission at t0 and observe it to its end.
 
     At t0 and then every 1 / detection_rate_hz (a drift-free schedule, missed slots skipped) the
@@ -652,7 +657,8 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
     wall time (no states: judged a timeout), or when `stop_event` is set. `on_step(t - t0)` is
     called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0
     keeps every N-th MpccPlan (plots).
-    A service that exits during the mission raises OrchestraError.
+    A service that exits during the mission raises OrchestraError, unless it is named in
+    `tolerate_exits` (fault tests that kill one on purpose); its figures then end with it.
     """
     world = world or WorldConfig()
     stop_event = stop_event or threading.Event()
@@ -664,7 +670,7 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
     publish_det = link.publisher(keys.PEDS_DETECTIONS)
     publish_path = link.publisher(keys.PATH_REFERENCE)
     ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, ready_inputs=ready_inputs,
-                         watch=watch, diag_inbox=diag_inbox)
+                         watch=watch, diag_inbox=diag_inbox, stop_event=stop_event)
 
     if on_start is not None:
         on_start(ready_s)
@@ -706,8 +712,11 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
         mono = time.monotonic()
         if mono - last_poll > 0.5:
             last_poll = mono
-            group.check_running()
-        if observer.done or stop_event.is_set():
+            group.check_running(tolerate_exits)
+        if observer.done:
+            break
+        if stop_event.is_set():
+            observer.give_up(INTERRUPTED)
             break
         if t > scenario.time_limit_s + grace_s:
             observer.give_up(TIMEOUT)
