@@ -709,15 +709,21 @@ def run_mission(group: ServiceGroup, link: Link, scenario: Scenario, seed: int, 
                 plan_count += 1
         if on_step is not None:
             on_step(t)
+        if observer.done:
+            break
+        if stop_event.is_set():   # before the exit check: a Ctrl-C reaches the services too
+            observer.give_up(INTERRUPTED)
+            break
         mono = time.monotonic()
         if mono - last_poll > 0.5:
             last_poll = mono
-            group.check_running(tolerate_exits)
-        if observer.done:
-            break
-        if stop_event.is_set():
-            observer.give_up(INTERRUPTED)
-            break
+            try:
+                group.check_running(tolerate_exits)
+            except OrchestraError:
+                if not stop_event.wait(0.2):   # a Ctrl-C's signal may be arriving here
+                    raise
+                observer.give_up(INTERRUPTED)
+                break
         if t > scenario.time_limit_s + grace_s:
             observer.give_up(TIMEOUT)
             break
