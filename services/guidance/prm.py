@@ -247,6 +247,9 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
     shared: dict[tuple[int, int], list[int]] = {}       # connectors by their guard pair
     vis_items = list(vis.by_guard.items())
     cand_list = cand.tolist()                           # python floats for the scalar checks
+    # H(connector c, Path(L0, x_j, L1)) for the candidates j that see c's two guards, computed in
+    # one batch the first time c is compared (UVD is symmetric), dropped when c is replaced
+    equivalence: dict[int, np.ndarray] = {}
 
     for i in range(cand.shape[0]):
         if settings.time_limit_ms > 0 and (time.perf_counter() - t_begin) * 1e3 > settings.time_limit_ms:
@@ -288,22 +291,45 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
                        tau, length)                     # length = topology.path_length_m(tau, c_t)
         neighbours = shared.setdefault((ga, gb), [])
         distinct = True
-        if neighbours:
-            eq = comparator.equivalent_many(tau, [graph.nodes[c].path_xyt for c in neighbours],
-                                            obstacles)
-            hit = int(np.argmax(eq)) if eq.any() else -1
-            if hit >= 0:
-                distinct = False
-                c = neighbours[hit]
-                if node.length_m < graph.nodes[c].length_m:
-                    node.segment_id = graph.nodes[c].segment_id     # transfer the ID, replace
-                    graph.nodes[c] = node
+        hit = -1
+        for slot, c in enumerate(neighbours):
+            eq = equivalence.get(c)
+            if eq is None:
+                eq = equivalence[c] = _equivalence_to_candidates(
+                    graph, c, i, ga, gb, cand, vis, comparator, obstacles)
+            if eq[i]:
+                hit = slot
+                break
+        if hit >= 0:
+            distinct = False
+            c = neighbours[hit]
+            if node.length_m < graph.nodes[c].length_m:
+                node.segment_id = graph.nodes[c].segment_id         # transfer the ID, replace
+                graph.nodes[c] = node
+                equivalence.pop(c, None)                            # its path changed
         if distinct:
             if node.segment_id < 0:
                 node.segment_id = new_segment_id()
             neighbours.append(len(graph.nodes))
             graph.nodes.append(node)                                              # AddConnector
     return graph
+
+
+def _equivalence_to_candidates(graph: PrmGraph, c: int, i: int, ga: int, gb: int, cand: np.ndarray,
+                               vis: _Visibility, comparator: TopologyComparator,
+                               obstacles: StateTimeObstacles) -> np.ndarray:
+    """(S,) bool: connector c's path is equivalent to Path(L0, x_j, L1) for candidates j >= i
+    that see both of c's guards (False elsewhere; the others are never asked)."""
+    out = np.zeros(cand.shape[0], dtype=bool)
+    js = i + np.flatnonzero(vis.by_guard[ga][i:] & vis.by_guard[gb][i:])
+    if js.size == 0:
+        return out
+    paths = np.empty((js.size, 3, 3))
+    paths[:, 0] = graph.guard_xyt(ga)          # the earlier guard is never the goal
+    paths[:, 1] = cand[js]
+    paths[:, 2] = graph.goals_xyt[vis.goal_choice[js]] if gb == GOAL else graph.guard_xyt(gb)
+    out[js] = comparator.equivalent_many(graph.nodes[c].path_xyt, list(paths), obstacles)
+    return out
 
 
 @dataclass

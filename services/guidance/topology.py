@@ -103,7 +103,10 @@ class UvdComparator(TopologyComparator):
             return np.ones(len(others), dtype=bool)
         s = self.check_s(path[-1, 2] - path[0, 2])
         pa = sample_paths(path[None], s)[0]                               # (k, 3)
-        pb = np.stack([self._sampled(o, s, obstacles) for o in others])   # (m, k, 3)
+        if len(others) > 2 and all(o.shape == others[0].shape for o in others):
+            pb = sample_paths(np.stack(others), s)                        # (m, k, 3) at once
+        else:
+            pb = np.stack([self._sampled(o, s, obstacles) for o in others])
         if np.all(np.abs(pb[:, :, 2] - pa[None, :, 2]) < 1e-9):
             # common times: every line lies in one time slice, against the discs at that instant
             key = ("uvd", s.size, round(float(pa[0, 2]), 9), round(float(pa[-1, 2]), 9))
