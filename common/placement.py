@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from common import registry
 from common.config import ConfigError, bounded, choice, load_yaml
 
 # deploy/ sits next to the packages in the source tree (the package is installed editable)
@@ -78,8 +79,6 @@ class Placement:
     source: str = ""   # the file it came from (set by `load_placement`, not written in YAML)
 
     def validate(self, prefix: str) -> None:
-        from common import registry  # no zenoh; imported here to keep the import graph flat
-
         _check_endpoints("connect", self.connect)
         if not self.services:
             raise ConfigError("services", "no services placed")

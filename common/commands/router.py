@@ -17,7 +17,7 @@ DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_zenoh_arguments(p, lease_ms=10_000)
+    add_zenoh_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,7 +26,9 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     listen = tuple(args.listen or ()) or (() if args.zenoh_config else (DEFAULT_ROUTER_ENDPOINT,))
     opts = SessionOptions(mode="router", connect=tuple(args.connect or ()), listen=listen,
-                          config_file=args.zenoh_config, lease_ms=args.lease_ms)
+                          config_file=args.zenoh_config,
+                          # a router is not a service: nobody watches its liveliness
+                          lease_ms=args.lease_ms or 10_000)
     with open_session(opts) as session:
         print(f"router {session.zid()} listening on {', '.join(listen) or '(config file)'}",
               flush=True)

@@ -76,7 +76,7 @@ def resolve(args: argparse.Namespace) -> dict:
             connect=tuple(args.connect or placement.connect_for(args.name)),
             listen=tuple(args.listen or svc.listen),
             config_file=args.zenoh_config or placement.resolve(placement.zenoh_config),
-            lease_ms=(args.lease_ms if args.lease_ms != 1000 else placement.lease_for(args.name)))
+            lease_ms=args.lease_ms or placement.lease_for(args.name))
     else:
         opts = SessionOptions.from_args(args)
     rate_hz = args.rate or (svc.rate_hz if svc is not None else None)

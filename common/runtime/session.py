@@ -40,7 +40,7 @@ class SessionOptions:
     by the others after it (Zenoh's default is 10 s, too slow to notice a stuck service).
     """
 
-    mode: str = "peer"
+    mode: str | None = None       # None: the config file's mode, else peer
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: str | None = None
@@ -60,11 +60,12 @@ class SessionOptions:
         config_file = args.zenoh_config
         if default_connect and not connect and not listen and not config_file:
             connect = placement_mod.default_endpoints()
-        return cls(mode=args.mode or "peer", connect=connect, listen=listen,
-                   config_file=config_file, lease_ms=args.lease_ms)
+        lease_ms = args.lease_ms if args.lease_ms is not None else cls.lease_ms
+        return cls(mode=args.mode, connect=connect, listen=listen, config_file=config_file,
+                   lease_ms=lease_ms)
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser, *, lease_ms: int = 1000) -> None:
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the common Zenoh flags (and --ns) to a command's parser."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--ns", default=keys.DEFAULT_NAMESPACE,
@@ -77,15 +78,17 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, lease_ms: int = 1000
                    help="endpoint to listen on (repeatable)")
     g.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="Zenoh JSON5 config file (deploy/zenoh/*.json5); flags override it")
-    g.add_argument("--lease-ms", type=int, default=lease_ms,
-                   help="liveliness lease announced by this process, ms (default %(default)s)")
+    g.add_argument("--lease-ms", type=int, default=None,
+                   help="liveliness lease announced by this process, ms (default 1000, or the "
+                        "placement's)")
 
 
 def build_config(opts: SessionOptions) -> zenoh.Config:
     """A zenoh.Config from options: the file (if any), then the explicit settings on top."""
     cfg = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    if opts.config_file is None or opts.mode != "peer":
-        cfg.insert_json5("mode", json.dumps(opts.mode))
+    mode = opts.mode or ("peer" if opts.config_file is None else None)
+    if mode is not None:
+        cfg.insert_json5("mode", json.dumps(mode))
     if opts.config_file is None:
         # multicast scouting is unreliable in containers and would reach beyond loopback
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(opts.multicast))
@@ -93,7 +96,7 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
         cfg.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
     if opts.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
-    elif opts.config_file is None and opts.mode == "peer":
+    elif opts.config_file is None and mode == "peer":
         # a peer listening on nothing still opens a default port on every interface; listen on
         # nothing explicitly so only the endpoints we name are used
         cfg.insert_json5("listen/endpoints", "[]")
@@ -101,6 +104,15 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     for path, value in opts.extra.items():
         cfg.insert_json5(path, json.dumps(value))
     return cfg
+
+
+def effective_mode(opts: SessionOptions) -> str:
+    """The mode a session opened with `opts` runs in (the flag, else the file's, else peer)."""
+    if opts.mode is not None:
+        return opts.mode
+    if opts.config_file is not None:
+        return json.loads(zenoh.Config.from_file(opts.config_file).get_json("mode") or '"peer"')
+    return "peer"
 
 
 def open_session(opts: SessionOptions | argparse.Namespace) -> zenoh.Session:

@@ -34,7 +34,7 @@ import zenoh
 from common import codec, keys
 from common import messages as m
 from common.runtime.node import LATEST, InputState, Node
-from common.runtime.session import SessionOptions, open_session
+from common.runtime.session import SessionOptions, effective_mode, open_session
 from common.runtime.stats import TimingWindow
 
 log = logging.getLogger("gmpcc.runtime")
@@ -278,7 +278,7 @@ def _open_retrying(opts: SessionOptions, stop: threading.Event,
         try:
             return open_session(opts)
         except zenoh.ZError as exc:
-            if opts.mode != "client":
+            if effective_mode(opts) != "client":
                 raise
             if not logged:
                 log.warning("no router reachable at %s yet (%s); retrying every %.1f s",
