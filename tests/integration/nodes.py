@@ -7,6 +7,8 @@ and `cmd_rejected` the total number of commands drained so far.
 """
 from __future__ import annotations
 
+import time
+
 from common import keys
 from common import messages as m
 from common.runtime.node import LATEST, QUEUE, Input, Node, Output
@@ -19,15 +21,21 @@ class CounterNode(Node):
     )
     outputs = (Output("state", keys.ROBOT_STATE, m.RobotState),)
 
-    def __init__(self, name: str = "counter", rate_hz: float = 50.0):
+    def __init__(self, name: str = "counter", rate_hz: float = 50.0, work_s: float = 0.0):
         self.name = name
         self.rate_hz = rate_hz
+        self.work_s = work_s  # time each tick takes (simulated computation), s
         self.ticks = 0
         self.cmds_total = 0
+        self.drained: list = []   # every command drained, in order (in-process tests read it)
 
     def tick(self, ctx) -> None:
         self.ticks += 1
-        self.cmds_total += len(ctx.drain("cmds"))
+        cmds = ctx.drain("cmds")
+        self.drained.extend(cmds)
+        self.cmds_total += len(cmds)
+        if self.work_s:
+            time.sleep(self.work_s)
         det = ctx.latest("detections")
         ctx.publish("state", m.RobotState(
             stamp_s=ctx.now_s, x_m=float(self.ticks),
