@@ -77,6 +77,7 @@ class GuidanceConfig:
     goal_lateral_step_m: float = bounded(0.1, 0.01, 10.0)  # projection search to a free goal
     horizon_reductions: int = bounded(2, 0, 20)        # retries with a shorter horizon
     horizon_reduction_factor: float = bounded(0.6, 0.1, 0.95)
+    adaptive_horizon: bool = True                        # start one level above the last one used
     multi_goal: bool = False                            # goal row across the road (beyond the paper)
     goal_count: int = bounded(5, 1, 51)                 # goals in the row (multi_goal)
 

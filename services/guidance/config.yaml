@@ -24,6 +24,7 @@ max_search_paths: 64         # start-goal paths the depth-first search visits at
 goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-free goal
 horizon_reductions: 2        # retries with a shorter horizon when no goal or no path is found
 horizon_reduction_factor: 0.6  # [-] horizon multiplier per retry
+adaptive_horizon: true       # begin one reduction level above the previous iteration's (grows back)
 multi_goal: false            # goal row across the road (beyond the paper; default by measurement)
 goal_count: 5                # [goals] goals in the row
 

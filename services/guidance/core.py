@@ -82,6 +82,7 @@ class GuidancePlanner:
         self._previous_selected_id = -1
         self._previous_nodes: list[_PrevNode] = []
         self._previous_now_s: float | None = None
+        self._previous_level = 0                            # horizon reduction level last used
 
     # ------------------------------------------------------------------ helpers
     def _new_segment_id(self) -> int:
@@ -194,7 +195,13 @@ class GuidancePlanner:
         horizon = horizon_full_s
         attempts = 0
         ms["goal"] = ms["prm"] = ms["search"] = 0.0
-        for attempt in range(cfg.horizon_reductions + 1):
+        # adaptive_horizon: begin one reduction level above the previous iteration's, so that in a
+        # crowd that blocks the full horizon for many iterations each one does not first fail at
+        # every longer horizon again (the horizon grows back one level per iteration)
+        first_level = max(self._previous_level - 1, 0) if cfg.adaptive_horizon else 0
+        level = first_level
+        for level in range(first_level, cfg.horizon_reductions + 1):
+            attempt = level
             attempts += 1
             steps = max(int(round(cfg.horizon_steps * cfg.horizon_reduction_factor ** attempt)), 2)
             horizon = steps * cfg.dt_s
@@ -222,6 +229,7 @@ class GuidancePlanner:
             ms["search"] += _lap(t)
             if paths:
                 break
+        self._previous_level = level if paths else 0
 
         # ---- step 1 and 2 of the spline optimisation
         t = time.perf_counter()
