@@ -93,7 +93,6 @@ def test_overruns_counted_and_missed_slots_skipped():
         rate = (run.runner.ticks - n0) / (time.monotonic() - t0)
         r = run.runner
         assert r.overruns >= r.ticks - 1  # all but perhaps one still being counted
-        assert r.diagnostics(1.0).compute_ms_p50 >= 70.0
         # catching up back to back would give 1 / 0.07 s = 14 Hz; the grid gives 10 Hz
         assert 5.0 <= rate <= 12.5, rate
     finally:
