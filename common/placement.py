@@ -118,7 +118,7 @@ class Placement:
             return None
         p = Path(relative)
         if not p.is_absolute() and self.source:
-            p = Path(self.source).parent / p
+            p = (Path(self.source).parent / p).resolve()
         return str(p)
 
     def pick_host(self, host: str | None) -> str:

@@ -14,7 +14,9 @@ services:
     host: laptop
     rate_hz: 20
     listen: [tcp/10.213.0.2:7452, tcp/127.0.0.1:7452]
+    config: ../services/predictor/config.yaml
   guidance:
     host: laptop
     rate_hz: 10
     listen: [tcp/10.213.0.2:7453, tcp/127.0.0.1:7453]
+    config: ../services/guidance/config.yaml

@@ -16,10 +16,12 @@ services:
     host: robot
     rate_hz: 50
     listen: [tcp/10.213.0.1:7451, tcp/127.0.0.1:7451]
+    config: ../services/robot_bridge/config.yaml
   mpcc:
     host: robot
     rate_hz: 20           # the control rate h = 0.05 s
     listen: [tcp/10.213.0.1:7454, tcp/127.0.0.1:7454]
+    config: ../services/mpcc/mpcc.yaml
     options:
       # guidance older than this -> LMPCC on the reference path (a dead, frozen or unreachable
       # guidance planner; docs/faults.md). The switch comes at the first MPCC tick after the

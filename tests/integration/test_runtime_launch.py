@@ -28,6 +28,7 @@ def local_with_test_nodes(tmp_path, ns: str) -> tuple[str, dict]:
     for svc in data["services"].values():
         svc["listen"] = [endpoint()]
         svc["module"] = TEST_NODE
+        svc.pop("config", None)  # the real services' configs; the test node takes none
     path = tmp_path / "placement.yaml"
     path.write_text(yaml.safe_dump(data))
     return str(path), data
@@ -68,6 +69,8 @@ def test_deploy_placements_load():
 ])
 def test_bad_placement_refused_naming_the_field(tmp_path, change, field):
     data = yaml.safe_load(LOCAL_PLACEMENT.read_text())
+    for svc in data["services"].values():
+        svc.pop("config", None)  # relative to deploy/, not to tmp_path
     data["services"]["predictor"].update(change)
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(data))
