@@ -9,6 +9,7 @@ with the reason. With --json: one JSON object per line, the message's fields by 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -54,16 +55,15 @@ def relative_key(namespace: str, key: str) -> str:
 def summary(msg) -> str:
     """A short human-readable view: scalars in full, arrays as shape and a few values."""
     parts = [f"[{msg.TYPE_TAG}]"]
-    for name, value in codec.to_plain(msg).items():
-        if name == "type":
-            continue
-        raw = getattr(msg, name)
-        if isinstance(raw, np.ndarray):
-            flat = raw.ravel()
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        if isinstance(value, np.ndarray):
+            flat = value.ravel()
             head = np.array2string(flat[:4], precision=3, separator=", ")
-            parts.append(f"  {name}: shape {list(raw.shape)} {head}{' ...' if flat.size > 4 else ''}")
+            parts.append(f"  {f.name}: shape {list(value.shape)} {head}"
+                         f"{' ...' if flat.size > 4 else ''}")
         else:
-            parts.append(f"  {name}: {value}")
+            parts.append(f"  {f.name}: {value}")
     return "\n".join(parts)
 
 
