@@ -22,9 +22,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from dataclasses import dataclass, field
 
-import zenoh
+# Zenoh closes a TCP link from its receive runtime, and the close blocks in the kernel for up to
+# its 10 s SO_LINGER while unsent data sits in a dead link's socket (not configurable in 1.10).
+# With the default two receive threads, losing the link to another host blocked both, and this
+# process received nothing from any peer, local ones included, until the link came back
+# (measured: the MPCC got no robot state for 2-3 s of a 3 s cut, docs/faults.md). More receive
+# threads keep the other links served; set before the first session starts Zenoh's runtimes,
+# and only if the user has not chosen their own.
+os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")
+
+import zenoh  # noqa: E402  (after ZENOH_RUNTIME: it is read when Zenoh's runtimes start)
 
 from common import keys
 from common import placement as placement_mod
