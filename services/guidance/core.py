@@ -330,7 +330,7 @@ class GuidancePlanner:
             "start_xyt": start.copy(),
             "goals_xyt": np.zeros((0, 3)) if goals is None else np.asarray(goals),
             "nodes_xyt": np.array([n.xyt for n in nodes]).reshape(-1, 3),
-            "node_kind": np.array(kinds, dtype=object),
+            "node_kind": np.array(kinds, dtype="U9"),          # start, goal, guard, connector
             "segment_ids": np.array([n.segment_id for n in nodes], dtype=np.int64),
             "edges_xyt": np.array(edges).reshape(-1, 3, 3),
             "geometric_paths": [gp.xyt.copy() for gp in paths],
