@@ -33,6 +33,8 @@ def add_arguments(parser, kind: str) -> None:
                         help="the solver under test (default: the config's)")
     parser.add_argument("--no-closed-loop-reference", action="store_true",
                         help="skip the closed-loop run with the converged solver")
+    parser.add_argument("--cost-seeds", type=int, default=1,
+                        help="closed-loop cost comparison over this many seeds (seed, seed+1, ...)")
     parser.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON")
 
 
@@ -124,6 +126,7 @@ def run(args, kind: str) -> int:
     chosen = make_solver(pb, config)
     opti = OptiIpopt(pb, config.dt_s)
     ms_chosen, ms_opti, gaps, fail_c, fail_o = [], [], [], 0, 0
+    j_chosen, j_opti = 0.0, 0.0
     for (w0, p, lbw, ubw) in records:
         a = chosen.solve(w0, p, lbw, ubw)
         b = opti.solve(w0, p, lbw, ubw)
@@ -135,6 +138,8 @@ def run(args, kind: str) -> int:
             ja = float(pb.cost(a.w, p))
             jb = float(pb.cost(b.w, p))
             gaps.append((ja - jb) / max(abs(jb), 1e-9))
+            j_chosen += ja
+            j_opti += jb
     s_c, s_o = _stats(ms_chosen), _stats(ms_opti)
     s_u = _stats(update_ms)
     ratio = s_o["p50"] / s_c["p50"] if s_c.get("p50") else float("nan")
@@ -142,7 +147,8 @@ def run(args, kind: str) -> int:
     out = {"scenario": scenario.name, "seed": args.seed, "solver": config.solver, "steps": len(records),
            "closed_loop": info, "update_ms": s_u, "solve_ms": {config.solver: s_c, "opti_ipopt": s_o},
            "ratio_opti_over_chosen_p50": ratio, "failures": {config.solver: fail_c, "opti_ipopt": fail_o},
-           "open_loop_cost_gap": {"median": float(np.median(g)) if g.size else None,
+           "open_loop_cost_gap": {"aggregate": (j_chosen - j_opti) / max(abs(j_opti), 1e-9),
+                                  "median": float(np.median(g)) if g.size else None,
                                   "p95": float(np.percentile(g, 95)) if g.size else None,
                                   "max": float(g.max()) if g.size else None}}
     print(f"{'':24s}{'p50 ms':>9s}{'p95 ms':>9s}{'max ms':>9s}")
@@ -151,16 +157,26 @@ def run(args, kind: str) -> int:
     print(f"{'Opti + ipopt solve':24s}{s_o['p50']:9.2f}{s_o['p95']:9.2f}{s_o['max']:9.2f}")
     print(f"ratio Opti+ipopt / {config.solver} (p50): {ratio:.1f}x; failures {fail_c} vs {fail_o}")
     if g.size:
-        print(f"open-loop cost gap vs converged: median {100 * np.median(g):.3f} %, p95 {100 * np.percentile(g, 95):.3f} %")
+        print(f"open-loop cost vs converged (Opti+ipopt optimum of the same problem): sum over steps "
+              f"{100 * (j_chosen - j_opti) / max(abs(j_opti), 1e-9):+.3f} %, per-step median {100 * np.median(g):+.3f} %")
     if not args.no_closed_loop_reference and config.solver != "ipopt":
-        ref_cfg = load_config(args.config, solver="ipopt")
-        ref = Mpcc(ref_cfg, world)
-        _, _, ref_cost, ref_info = closed_loop(ref, scenario, args.seed, args.steps, world, record=False)
-        gap = (cl_cost - ref_cost) / max(abs(ref_cost), 1e-9)
-        out["closed_loop_cost"] = {config.solver: cl_cost, "converged": ref_cost, "relative_gap": gap,
-                                   "converged_run": ref_info}
-        print(f"closed-loop cost: {config.solver} {cl_cost:.4f} vs converged {ref_cost:.4f} "
-              f"({100 * gap:+.3f} %); converged run: {ref_info['outcome']} at {ref_info['time_s']:.2f} s")
+        # Different solvers may take different homotopies around the crowd: compare over seeds.
+        ref = Mpcc(load_config(args.config, solver="ipopt"), world)
+        rows = []
+        for seed in range(args.seed, args.seed + max(1, args.cost_seeds)):
+            if seed == args.seed:
+                c_cost = cl_cost
+            else:
+                _, _, c_cost, _ = closed_loop(mpcc, scenario, seed, args.steps, world, record=False)
+            _, _, r_cost, r_info = closed_loop(ref, scenario, seed, args.steps, world, record=False)
+            rows.append({"seed": seed, config.solver: c_cost, "converged": r_cost,
+                         "relative_gap": (c_cost - r_cost) / max(abs(r_cost), 1e-9), "converged_run": r_info})
+            print(f"closed-loop cost seed {seed}: {config.solver} {c_cost:.4f} vs converged {r_cost:.4f} "
+                  f"({100 * rows[-1]['relative_gap']:+.3f} %)")
+        tot_c = sum(r[config.solver] for r in rows)
+        tot_r = sum(r["converged"] for r in rows)
+        out["closed_loop_cost"] = {"runs": rows, "total_relative_gap": (tot_c - tot_r) / max(abs(tot_r), 1e-9)}
+        print(f"closed-loop cost over {len(rows)} seed(s): {100 * (tot_c - tot_r) / max(abs(tot_r), 1e-9):+.3f} %")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

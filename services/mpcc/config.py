@@ -65,6 +65,7 @@ class MpccConfig:
     sqp_tolerance: float = bounded(1e-6, 1e-12, 1.0)    # max |step| [m, rad, m/s] to stop SQP
     max_extra_iterations: int = bounded(2, 0, 50)       # more Gauss-Newton steps for a plan the check refuses
     qp_max_iterations: int = bounded(50, 5, 1000)       # hpipm interior-point iterations
+    qp_mode: str = choice("speed_abs", ("speed_abs", "speed", "balance", "robust"))  # hpipm's preset
     regularisation: float = bounded(1e-6, 0.0, 1.0)     # added to the Gauss-Newton Hessian diagonal
     weights: MpccWeights = field(default_factory=MpccWeights)
     slack: SlackConfig = field(default_factory=SlackConfig)

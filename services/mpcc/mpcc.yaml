@@ -9,6 +9,7 @@ sqp_max_iterations: 10       # solver sqp only
 sqp_tolerance: 1.0e-6        # solver sqp: stop when max |step| below [m, rad, m/s]
 max_extra_iterations: 2      # rti/sqp: more Gauss-Newton steps when the plan check refuses a plan (collision margin)
 qp_max_iterations: 50        # hpipm interior-point iterations per QP
+qp_mode: speed_abs           # hpipm preset: speed_abs (measured fastest here, same solutions) | speed | balance | robust
 regularisation: 1.0e-6       # added to the Gauss-Newton Hessian diagonal [-]
 weights:                     # Table I (relative weights; errors in m, m/s, m/s^2, rad/s)
   contour: 0.01              # LMPCC contouring [1/m^2]

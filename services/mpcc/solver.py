@@ -201,7 +201,8 @@ class OcpProblem:
 class GaussNewtonHpipm:
     """RTI / SQP with Gauss-Newton Hessians, each QP by hpipm with the explicit stage structure."""
 
-    def __init__(self, problem: OcpProblem, max_iterations: int, tolerance: float, qp_max_iterations: int):
+    def __init__(self, problem: OcpProblem, max_iterations: int, tolerance: float, qp_max_iterations: int,
+                 qp_mode: str = "speed"):
         self.pb = problem
         L = problem.L
         self.max_iterations = max_iterations
@@ -209,7 +210,7 @@ class GaussNewtonHpipm:
         opts = {
             "N": L.N, "nx": [NX] * (L.N + 1), "nu": [NU] * L.N + [0], "ng": [L.ng_stage] * L.N + [0],
             "error_on_fail": False, "inf": BIG,
-            "hpipm": {"mode": "speed", "iter_max": qp_max_iterations},
+            "hpipm": {"mode": qp_mode, "iter_max": qp_max_iterations},
         }
         self.qp = ca.conic("mpcc_qp", "hpipm", {"h": problem.H_sp, "a": problem.A_sp}, opts)
         # Buffers: qp_data writes straight into the arrays the QP solver reads.
@@ -354,4 +355,4 @@ def make_solver(problem: OcpProblem, config: MpccConfig):
     if config.solver == "ipopt":
         return IpoptSolver(problem)
     iters = 1 if config.solver == "rti" else config.sqp_max_iterations
-    return GaussNewtonHpipm(problem, iters, config.sqp_tolerance, config.qp_max_iterations)
+    return GaussNewtonHpipm(problem, iters, config.sqp_tolerance, config.qp_max_iterations, config.qp_mode)
