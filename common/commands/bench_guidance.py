@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from common.config import WorldConfig
+from common.config import WorldConfig, to_dict
 from common.messages import PedestrianPredictions, ReferencePath, RobotState
 from common.sim.scenarios import load_scenario
 
@@ -21,7 +21,8 @@ STAGES = ("obstacles", "goal", "prm", "search", "smoothing", "selection", "total
 
 
 def add_arguments(parser, kind: str) -> None:
-    parser.add_argument("--scenarios", nargs="+", default=["headon-2", "random-4", "random-8", "random-16"])
+    parser.add_argument("--scenarios", nargs="+", default=["headon-2", "random-4", "random-8", "random-16"],
+                        help="names or scenario files (space or comma separated)")
     parser.add_argument("--runs", type=int, default=3, help="runs per scenario (seeds S .. S+runs-1)")
     parser.add_argument("--seed", type=int, default=0, help="base seed S")
     parser.add_argument("--steps", type=int, default=160, help="planner iterations per run (0.05 s each)")
@@ -119,7 +120,8 @@ def run(args, kind: str) -> int:
     header = (f"{'scenario':<11} {'p50':>6} {'p95':>6} {'max':>6} {'cpu50':>6} {'cpu95':>6} | " + " ".join(f"{s[:6]:>6}" for s in STAGES[:-1])
               + f" | {'guards':>6} {'conn':>5} {'traj':>5} {'fail':>5} {'switch':>6}")
     print(header)
-    for name in args.scenarios:
+    names = [n for item in args.scenarios for n in item.split(",") if n]
+    for name in names:
         r = run_scenario(name, args.runs, args.seed, args.steps, args.warmup, config)
         results.append(r)
         c, st, mc = r["compute_ms"], r["stage_ms_p50"], r["mean_counts"]
@@ -132,6 +134,5 @@ def run(args, kind: str) -> int:
           " fail = steps without a trajectory)")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"config": {k: v for k, v in vars(config).items() if not hasattr(v, "__dict__")},
-                       "results": results}, fh, indent=2, default=str)
+            json.dump({"config": to_dict(config), "results": results}, fh, indent=2, default=str)
     return 0
