@@ -1,7 +1,8 @@
 """`gmpcc bench latency`: end-to-end latency of the running planner, detection to command.
 
     gmpcc bench latency [--method guidance|lmpcc] [--scenario random-8] [--seed 0]
-                        [--trials 100] [--interval 0.3] [--rates SERVICE=HZ,...] [--json PATH]
+                        [--launches 3] [--trials 50] [--interval 0.3] [--rates SERVICE=HZ,...]
+                        [--json PATH]
 
 Starts the services as `gmpcc demo` does (separate processes, Zenoh peers on loopback, a fresh
 namespace), starts a mission on the scenario (its pedestrians detected at 20 Hz, the reference
@@ -27,6 +28,12 @@ from every service, like the services are from each other):
 - with guidance also the chain through the guidance planner: t_guid, the first
   guidance/trajectories stamped at or after t_pred; `e2e_via_guidance` = the first robot/cmd
   stamped at or after t_guid, minus t_det.
+
+The predictions -> command part is set by the phase between the predictor's and the MPCC's
+tick schedules (both 20 Hz by default, each fixed from its process's start): within one launch
+it hardly varies, between launches it can be anywhere in one MPCC period. The services are
+therefore started `--launches` times afresh and the trials pooled; `per_launch` in the JSON
+keeps each launch's own figures.
 
 A trial not complete within 2 s is counted in `lost`. Reports p50, p95, mean, min, max [ms] of
 each, the services' timing table, and with --json the document (format gmpcc-bench-latency-1).
@@ -63,7 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
     parser.add_argument("--scenario", default="random-8", metavar="NAME|FILE",
                         help="pedestrians that load the planners (default %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--trials", type=int, default=100, help="markers (default %(default)s)")
+    parser.add_argument("--trials", type=int, default=50,
+                        help="markers per launch (default %(default)s)")
+    parser.add_argument("--launches", type=int, default=3,
+                        help="fresh starts of the services, pooled (default %(default)s): each "
+                             "start has its own phase between the services' tick schedules")
     parser.add_argument("--interval", type=float, default=0.3, metavar="S",
                         help="time between markers, plus jitter (default %(default)s)")
     parser.add_argument("--warmup", type=float, default=2.0, metavar="S",
@@ -257,16 +268,57 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
         "trials": markers, "completed": sum(t.t_cmd is not None for t in tracker.trials),
         "lost": tracker.lost, "decode_errors": decode_errors, "ready_s": ready_s,
         "mission_s": end - t0, "services": diag.summary(since_s=t0, until_s=end),
+        "tracker": tracker,
     }
+
+
+def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path) -> dict:
+    """One launch of the services (fresh processes, ports and namespace) and its trials."""
+    from common.runtime.orchestra import Link, ServiceGroup, fresh_namespace, loopback_plan
+
+    namespace = fresh_namespace("lat")
+    specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
+                              options=plan["options"], factories=plan["factories"],
+                              world=args.world)
+    group = ServiceGroup(specs, namespace, log_dir)
+    with Link(group.client_options(listen=(me,)), namespace) as link:
+        try:
+            group.start()
+            res = measure(group, link, scenario, args.seed, trials=args.trials,
+                          interval_s=args.interval, warmup_s=args.warmup, world=world,
+                          ready_timeout_s=args.ready_timeout, stop_event=stop,
+                          with_guidance="guidance" in plan["names"])
+        finally:
+            group.stop()
+    res["namespace"] = namespace
+    return res
+
+
+def _print_latency(lat: dict) -> None:
+    print(f"{'LATENCY [ms]':<28}{'P50':>8}{'P95':>8}{'MEAN':>8}{'MIN':>8}{'MAX':>8}{'N':>6}")
+    for name, st in lat.items():
+        if st["count"]:
+            print(f"{name:<28}{st['p50']:8.1f}{st['p95']:8.1f}{st['mean']:8.1f}{st['min']:8.1f}"
+                  f"{st['max']:8.1f}{st['count']:6d}")
+        else:
+            print(f"{name:<28}{'-':>8}{'-':>8}{'-':>8}{'-':>8}{'-':>8}{0:6d}")
+
+
+def _service_rows(services: dict, names: list[str]) -> dict:
+    return {n: {k: services[n][k] for k in ("pid", "host", "target_hz", "rate_hz", "compute_ms",
+                                            "overruns", "rejected", "ticks")}
+            for n in names if n in services}
 
 
 def run(args: argparse.Namespace, kind: str = "latency") -> int:
     from common.commands.demo import plan_services, timing_table
+    from common.runtime.orchestra import OrchestraError
     from common.sim.scenarios import load_scenario
 
     try:
-        if args.trials < 1 or not args.interval > 0:
-            raise ConfigError("--trials/--interval", "need at least one trial and interval > 0")
+        if args.trials < 1 or not args.interval > 0 or args.launches < 1:
+            raise ConfigError("--trials/--interval/--launches",
+                              "need at least one trial and launch, and interval > 0")
         base = load_scenario(args.scenario)
         scenario = dataclasses.replace(
             base, reference_path=[(0.0, 0.0), (PATH_LENGTH_M, 0.0)],
@@ -280,64 +332,68 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
         print(f"gmpcc bench latency: {exc}", file=sys.stderr)
         return 2
 
-    from common.runtime.orchestra import (Link, OrchestraError, ServiceGroup, fresh_namespace,
-                                          loopback_plan)
-
-    namespace = fresh_namespace("lat")
     keep_logs = args.log_dir is not None
-    log_dir = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-lat-"))
-    specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
-                              options=plan["options"], factories=plan["factories"],
-                              world=args.world)
-    group = ServiceGroup(specs, namespace, log_dir)
+    log_root = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-lat-"))
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    print(f"gmpcc bench latency: {args.method}, {base.name} seed {args.seed}, {args.trials} "
-          f"trials every ~{args.interval:g} s (namespace {namespace})", file=sys.stderr, flush=True)
+    print(f"gmpcc bench latency: {args.method}, {base.name} seed {args.seed}, {args.launches} "
+          f"launch(es) x {args.trials} trials every ~{args.interval:g} s", file=sys.stderr,
+          flush=True)
+    launches = []
     try:
-        with Link(group.client_options(listen=(me,)), namespace) as link:
-            try:
-                group.start()
-                res = measure(group, link, scenario, args.seed, trials=args.trials,
-                              interval_s=args.interval, warmup_s=args.warmup, world=world,
-                              ready_timeout_s=args.ready_timeout, stop_event=stop,
-                              with_guidance="guidance" in plan["names"])
-            finally:
-                group.stop()
+        for i in range(args.launches):
+            if stop.is_set():
+                break
+            res = _launch(plan, scenario, args, world, stop, log_root / f"launch{i}")
+            launches.append(res)
+            e2e = res["latency_ms"]["e2e"]
+            print(f"gmpcc bench latency: launch {i + 1}/{args.launches} ({res['namespace']}): "
+                  f"e2e p50 {e2e['p50'] or float('nan'):.1f} ms, predictions->cmd p50 "
+                  f"{res['latency_ms']['predictions_to_cmd']['p50'] or float('nan'):.1f} ms",
+                  file=sys.stderr, flush=True)
     except OrchestraError as exc:
-        print(f"gmpcc bench latency: {exc}\nlogs kept in {log_dir}", file=sys.stderr)
+        print(f"gmpcc bench latency: {exc}\nlogs kept in {log_root}", file=sys.stderr)
         return 3
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if not launches:
+        print("gmpcc bench latency: interrupted", file=sys.stderr)
+        return 3
 
-    lat = res["latency_ms"]
-    print(f"{'LATENCY [ms]':<28}{'P50':>8}{'P95':>8}{'MEAN':>8}{'MIN':>8}{'MAX':>8}{'N':>6}")
-    for name, st in lat.items():
-        if st["count"]:
-            print(f"{name:<28}{st['p50']:8.1f}{st['p95']:8.1f}{st['mean']:8.1f}{st['min']:8.1f}"
-                  f"{st['max']:8.1f}{st['count']:6d}")
-        else:
-            print(f"{name:<28}{'-':>8}{'-':>8}{'-':>8}{'-':>8}{'-':>8}{0:6d}")
-    print(f"trials {res['trials']}, completed {res['completed']}, lost {res['lost']}")
-    services = {n: res["services"][n] for n in plan["names"] if n in res["services"]}
+    pooled = LatencyTracker("guidance" in plan["names"])
+    for res in launches:
+        pooled.trials += res["tracker"].trials
+    lat = pooled.results()
+    trials = sum(r["trials"] for r in launches)
+    completed = sum(r["completed"] for r in launches)
+    lost = sum(r["lost"] for r in launches)
+    _print_latency(lat)
+    print(f"launches {len(launches)}, trials {trials}, completed {completed}, lost {lost}")
+    services = _service_rows(launches[-1]["services"], plan["names"])
     print(timing_table(services))
     if args.json:
         doc = {
             "format": "gmpcc-bench-latency-1",
             "definition": ("e2e = receive time of the first robot/cmd stamped at or after the "
                            "arrival of the first peds/predictions containing a new marker id, "
-                           "minus the marker detection's publication time (see gmpcc bench "
-                           "latency --help / common/commands/bench_latency.py)"),
+                           "minus the marker detection's publication time; pooled over "
+                           "launches (each launch has its own phase between the services' tick "
+                           "schedules); see common/commands/bench_latency.py"),
             "method": args.method, "scenario": base.name, "seed": args.seed,
-            "interval_s": args.interval, "rates_hz": {n: s["target_hz"] for n, s in services.items()},
-            **{k: v for k, v in res.items() if k != "services"},
-            "services": {n: {k: s[k] for k in ("pid", "host", "target_hz", "rate_hz",
-                                               "compute_ms", "overruns", "ticks")}
-                         for n, s in services.items()},
+            "interval_s": args.interval, "launches": len(launches),
+            "rates_hz": {n: s["target_hz"] for n, s in services.items()},
+            "latency_ms": lat, "trials": trials, "completed": completed, "lost": lost,
+            "per_launch": [{"namespace": r["namespace"], "latency_ms": r["latency_ms"],
+                            "trials": r["trials"], "completed": r["completed"], "lost": r["lost"],
+                            "ready_s": r["ready_s"], "mission_s": r["mission_s"],
+                            "decode_errors": r["decode_errors"],
+                            "services": _service_rows(r["services"], plan["names"])}
+                           for r in launches],
+            "services": services,
         }
         Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if not keep_logs:
-        shutil.rmtree(log_dir, ignore_errors=True)
-    return 0 if res["completed"] >= res["trials"] / 2 else 1
+        shutil.rmtree(log_root, ignore_errors=True)
+    return 0 if completed >= trials / 2 else 1

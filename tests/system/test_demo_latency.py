@@ -15,8 +15,9 @@ pytestmark = pytest.mark.skipif(
 
 
 def test_latency_bench_short(tmp_path):
-    code, out, err = run_gmpcc(tmp_path, "bench", "latency", "--trials", "15", "--interval",
-                               "0.2", "--warmup", "1", "--json", str(tmp_path / "lat.json"))
+    code, out, err = run_gmpcc(tmp_path, "bench", "latency", "--launches", "1", "--trials", "15",
+                               "--interval", "0.2", "--warmup", "1",
+                               "--json", str(tmp_path / "lat.json"))
     assert code == 0, f"exit {code}\n{out}\n{err[-3000:]}"
     doc = read_json(tmp_path / "lat.json")
     assert doc["format"] == "gmpcc-bench-latency-1" and doc["trials"] == 15
