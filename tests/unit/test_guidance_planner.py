@@ -220,3 +220,36 @@ def test_time_limit_stops_sampling():
     res = GuidancePlanner(cfg, WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), headon_predictions(0.0),
                                                    PATH, 0.0)
     assert res.stats["samples"] < 200
+
+
+def test_reintroduced_nodes_shift_in_time_and_keep_segment_ids():
+    planner = GuidancePlanner(load_config(max_samples=40), WorldConfig())
+    a = planner.step(RobotState(0.0, 0, 0, 0, 0), headon_predictions(0.0), PATH, 0.0, debug=True)
+    b = planner.step(RobotState(0.1, 0, 0, 0, 0), headon_predictions(0.1), PATH, 0.1, debug=True)
+    assert b.stats["reintroduced"] == len(a.debug["nodes_xyt"]) - 2
+    seg_a = {int(s) for s, k in zip(a.debug["segment_ids"], a.debug["node_kind"]) if k == "connector"}
+    seg_b = {int(s) for s, k in zip(b.debug["segment_ids"], b.debug["node_kind"]) if k == "connector"}
+    assert seg_a <= seg_b                               # carried over (possibly onto shorter nodes)
+    assert set(a.trajectories.ids.tolist()) <= set(b.trajectories.ids.tolist())
+    assert b.selected_id == a.selected_id
+    # a node kept in place is 0.1 s earlier in the new frame
+    old = {tuple(np.round(n[:2], 9)): n[2] for n in a.debug["nodes_xyt"][2:]}
+    moved = [(old[tuple(np.round(n[:2], 9))], n[2]) for n in b.debug["nodes_xyt"][2:]
+             if tuple(np.round(n[:2], 9)) in old]
+    assert moved and all(t_new == pytest.approx(t_old - 0.1) for t_old, t_new in moved)
+    # without propagation nothing is carried over and IDs are fresh
+    off = GuidancePlanner(load_config(propagation=False), WorldConfig())
+    a = off.step(RobotState(0.0, 0, 0, 0, 0), headon_predictions(0.0), PATH, 0.0)
+    b = off.step(RobotState(0.1, 0, 0, 0, 0), headon_predictions(0.1), PATH, 0.1)
+    assert b.stats["reintroduced"] == 0
+    assert not set(a.trajectories.ids.tolist()) & set(b.trajectories.ids.tolist())
+
+
+def test_node_reaching_time_zero_is_resampled_halfway():
+    planner = GuidancePlanner(load_config(), WorldConfig())
+    a = planner.step(RobotState(0.0, 0, 0, 0, 0), headon_predictions(0.0), PATH, 0.0, debug=True)
+    t_min = a.debug["nodes_xyt"][2:, 2].min()
+    # jump past the earliest node's time: it comes back halfway along its trajectory
+    re = planner._reintroduce(t_min + 0.01, 6.0)
+    assert len(re) == len(a.debug["nodes_xyt"]) - 2
+    assert all(xyt[2] >= planner.config.resample_min_time_s for xyt, _ in re)
