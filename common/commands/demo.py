@@ -23,7 +23,7 @@ service's timing from its diagnostics (achieved rate, compute ms p50/p95/max, ov
 `--json` writes the summary with the metric names of EXPERIMENTS.md (runs, collision_runs,
 timeouts, task_duration_s, min_clearance_m, compute_ms per component, run_records) plus
 `services: {name: {pid, host, target_hz, rate_hz, compute_ms: {mean, std, p50, p95, max, count},
-overruns, ...}}` and `mission` (t0, readiness wait, messages sent and received). compute_ms comes
+overruns, rejected, ticks, windows, extra}}` (extra: the service's last diagnostics extra) and `mission` (t0, readiness wait, messages sent and received). compute_ms comes
 from the ~1 s diagnostics windows: mean tick-weighted, p50/p95 the tick-weighted median of the
 windows' p50/p95, max the largest, std null (not carried by the windows).
 
@@ -209,7 +209,7 @@ def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict
     order = [n for n in plan["names"] if n in mission.services]
     services = {n: {k: mission.services[n][k] for k in
                     ("pid", "host", "target_hz", "rate_hz", "compute_ms", "ticks", "overruns",
-                     "rejected", "tick_errors", "windows")} for n in order}
+                     "rejected", "tick_errors", "windows", "extra")} for n in order}
     metrics["compute_ms"] = {n: s["compute_ms"] for n, s in services.items()
                              if n in TIMED_COMPONENTS}
     obs = mission.observer

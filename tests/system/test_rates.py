@@ -32,3 +32,8 @@ def test_services_tick_at_their_own_rates(tmp_path):
     ratio = doc["services"]["guidance"]["compute_ms"]["count"] / \
         doc["services"]["mpcc"]["compute_ms"]["count"]
     assert 0.4 < ratio < 0.6, ratio
+    # ... and the MPCC followed it (not its LMPCC fallback for missing or stale guidance), with
+    # guidance no older than about one guidance period in its last diagnostics
+    mpcc = doc["services"]["mpcc"]["extra"]
+    assert mpcc["method"] == "guidance", mpcc
+    assert 0.0 <= mpcc["guidance_age_s"] < 0.25, mpcc
