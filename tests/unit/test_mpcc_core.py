@@ -193,3 +193,30 @@ def test_bad_config_file_is_refused_naming_the_field(tmp_path):
     with pytest.raises(ConfigError) as exc:
         load_config(bad)
     assert "slack.collision_linear" in str(exc.value)
+
+
+@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
+def test_other_solvers_are_selectable_and_agree_with_rti(mpcc, solver):
+    """ipopt (the converged reference) and SQP solve the same problem: same first command
+    as RTI on a simple case within a small tolerance."""
+    other = Mpcc(load_config(solver=solver), WorldConfig())
+    ped = static_predictions(np.array([[4.0, 0.2]]), 0.0)
+    state = RobotState(0.0, 0.0, 0.0, 0.0, 1.5)
+    for m in (mpcc, other):
+        m.reset()
+    # a few updates so that RTI has converged on the static problem
+    for k in range(6):
+        t = k * H
+        a = mpcc.step(state, ped, ROAD, None, t)
+        b = other.step(state, ped, ROAD, None, t)
+    assert a.status == "ok" and b.status == "ok"
+    assert b.plan.states[-1, 0] == pytest.approx(a.plan.states[-1, 0], abs=0.05)
+    assert b.command.accel_mps2 == pytest.approx(a.command.accel_mps2, abs=0.05)
+
+
+def test_nonconvex_collision_option_builds_and_avoids(mpcc):
+    m = Mpcc(load_config(collision="nonconvex", solver="sqp", sqp_max_iterations=2), WorldConfig())
+    log = closed_loop(m, peds_m=np.array([[5.0, 0.15]]), t_max_s=5.0)
+    clearance = np.min(np.linalg.norm(log["p"] - [5.0, 0.15], axis=1)) - D_NEED
+    assert clearance >= 0.0
+    assert log["p"][-1, 0] > 6.0
