@@ -125,22 +125,15 @@ def _overrides(items: list[str]) -> dict[str, dict]:
     return out
 
 
-def _mpcc_takes_method() -> bool:
-    """Whether the MPCC's config has a `method` field (the lockstep simulation hands it
-    method='lmpcc'|'guidance' the same way); without one, LMPCC is the MPCC with no guidance
-    service. Reads the config dataclass only: no CasADi in this process."""
-    from services.mpcc.config import MpccConfig
-
-    return "method" in {f.name for f in dataclasses.fields(MpccConfig)}
-
-
 def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PLACEMENT),
                   rates: str | dict = "", configs: list[str] | dict = (),
                   factories: list[str] | dict = (), overrides: list[str] | dict = ()) -> dict:
     """Names, rates, configs, options and factories of a mission's services (no processes):
     the placement's, then `rates` ('guidance=10,mpcc=20'), `configs` (SERVICE=FILE),
     `factories` (SERVICE=MODULE:FUNCTION) and `overrides` (SERVICE.KEY=VALUE) on top, and the
-    robot bridge options of a mission (`orchestra.bridge_options`). Shared by `gmpcc demo` and
+    robot bridge options of a mission (`orchestra.bridge_options`). The method is the set of
+    services, as in the lockstep simulation: LMPCC is the MPCC with no guidance service (it then
+    follows the reference path). Shared by `gmpcc demo` and
     `gmpcc bench latency`; raises ConfigError naming a bad item."""
     from common.runtime.orchestra import METHOD_SERVICES, bridge_options
 
@@ -156,8 +149,6 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     out_factories.update(factories if isinstance(factories, dict)
                          else _pairs(list(factories), "--factory"))
     options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
-    if _mpcc_takes_method() and "mpcc" not in out_factories:
-        options["mpcc"] = {**options.get("mpcc", {}), "method": method}
     extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
     for service, kv in extra.items():
         options.setdefault(service, {}).update(kv)
