@@ -14,6 +14,13 @@ services:
     host: laptop
     rate_hz: 20
     listen: [tcp/10.213.0.2:7452, tcp/127.0.0.1:7452]
+    options:
+      # keep a track this long without detections: the detections come from the robot across
+      # the link, and a lost link is not a pedestrian gone. With the predictor's default 1 s a
+      # 3 s cut deleted every track, and after the link came back the new tracks started at
+      # zero velocity, so the MPCC saw the approaching pedestrians standing still for its first
+      # plans (docs/faults.md). A pedestrian who really left is dropped 4 s later
+      track_timeout_s: 4.0
     config: ../services/predictor/config.yaml
   guidance:
     host: laptop
