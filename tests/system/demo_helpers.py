@@ -7,6 +7,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 from tests.conftest import ROOT, gmpcc_cmd, pid_alive
@@ -22,14 +23,23 @@ def service_pids(stderr: str) -> dict[str, int]:
     return {name: int(pid) for name, pid in (p.split() for p in m.group(1).split(", "))}
 
 
-def run_gmpcc(tmp_path: Path, *args: str, timeout_s: float = 240.0) -> tuple[int, str, str]:
-    """Run `gmpcc ARGS` to its end; returns (exit code, stdout, stderr).
+def installed_gmpcc() -> str | None:
+    """The `gmpcc` console script installed for this interpreter (pip install -e .), if any."""
+    script = Path(sys.executable).parent / "gmpcc"
+    return str(script) if script.is_file() else None
+
+
+def run_gmpcc(tmp_path: Path, *args: str, timeout_s: float = 240.0,
+              script: str | None = None) -> tuple[int, str, str]:
+    """Run `gmpcc ARGS` to its end (through `script`, the installed console script, when
+    given; else `python -m common.cli`); returns (exit code, stdout, stderr).
 
     On a timeout the command gets SIGTERM (it stops its services), then SIGKILL; afterwards any
     service PID it printed that is still alive is killed, so nothing outlives the test."""
     err_path = tmp_path / "gmpcc.err"
     with open(err_path, "w") as err:
-        p = subprocess.Popen(gmpcc_cmd(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=err,
+        cmd = [script, *map(str, args)] if script else gmpcc_cmd(*args)
+        p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=err,
                              text=True)
         try:
             out, _ = p.communicate(timeout=timeout_s)

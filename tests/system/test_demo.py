@@ -9,7 +9,7 @@ import pytest
 from common.sim.lockstep import run_once
 from common.sim.scenarios import load_scenario
 from tests.conftest import pid_alive
-from tests.system.demo_helpers import read_json, run_gmpcc, service_pids
+from tests.system.demo_helpers import installed_gmpcc, read_json, run_gmpcc, service_pids
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("services.mpcc.node") is None
@@ -39,9 +39,10 @@ def _check_common(code, out, err, doc, services=FOUR):
 
 
 def test_demo_headon2_default(tmp_path):
-    """The Quick start command: default headon-2 with guidance passes without collision."""
+    """The Quick start command, through the installed `gmpcc` script when there is one: the
+    default headon-2 with guidance passes without collision."""
     code, out, err = run_gmpcc(tmp_path, "demo", "--json", str(tmp_path / "d.json"),
-                               "--plot", str(tmp_path / "d.png"))
+                               "--plot", str(tmp_path / "d.png"), script=installed_gmpcc())
     doc = read_json(tmp_path / "d.json")
     _check_common(code, out, err, doc)
     assert doc["scenario"] == "headon-2" and doc["method"] == "guidance"
