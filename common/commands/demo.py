@@ -259,6 +259,8 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     say(f"gmpcc demo: {scenario.name}, method {args.method}, seed {args.seed}: starting "
         f"{', '.join(plan['names'])} (namespace {namespace}, logs {log_dir})")
+    say("gmpcc demo: watch it live with: gmpcc monitor --ns " + namespace + " "
+        + " ".join(f"-e {ep}" for ep in group.listen_endpoints()))
     mission = None
     code = EXIT_SERVICES
     try:

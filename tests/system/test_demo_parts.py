@@ -160,3 +160,28 @@ def test_orchestra_with_stand_in_planner(tmp_path):
     assert all(not pid_alive(p) for p in group.pids.values())
     assert all(c == 0 for c in codes.values()), (codes, [group.log_tail(n) for n in names])
     json.dumps(result.services)   # the summary is JSON-ready
+
+
+def test_latency_tracker_follows_a_marker_through_the_stages():
+    from common.commands.bench_latency import LatencyTracker, Trial
+
+    tr = LatencyTracker(with_guidance=True)
+    tr.start(Trial(marker_id=7, t_det=10.000))
+    tr.command(stamp_s=10.001, t_rx=10.006)            # a tick before the predictions: no
+    tr.predictions(np.array([1, 2]), t_rx=10.020)       # predictions without the marker: no
+    tr.predictions(np.array([1, 7]), t_rx=10.030)       # t_pred
+    tr.guidance(stamp_s=10.029, t_rx=10.040)            # a guidance tick started before: no
+    tr.command(stamp_s=10.029, t_rx=10.035)             # an MPCC tick started before: no
+    tr.command(stamp_s=10.050, t_rx=10.056)             # t_cmd
+    tr.guidance(stamp_s=10.060, t_rx=10.070)            # t_guid
+    tr.command(stamp_s=10.100, t_rx=10.105)             # t_cmd via guidance
+    tr.expire(10.2)
+    assert not tr.open and tr.lost == 0
+    r = tr.results()
+    assert r["e2e"]["p50"] == pytest.approx(56.0)
+    assert r["detection_to_predictions"]["p50"] == pytest.approx(30.0)
+    assert r["predictions_to_cmd"]["p50"] == pytest.approx(26.0)
+    assert r["e2e_via_guidance"]["p50"] == pytest.approx(105.0)
+    tr.start(Trial(marker_id=8, t_det=11.0))
+    tr.expire(13.5)
+    assert tr.lost == 1 and not tr.open
