@@ -141,8 +141,11 @@ class PlacedService(ServiceSpec):
     placement: str = ""
 
     def command(self, namespace: str, python: str = sys.executable) -> list[str]:
+        # --parent-pid (as `gmpcc launch` passes): the service stops by itself if the test
+        # process dies before its finalizer could stop it
         cmd = [*self.prefix, python, "-m", "common.cli", "service", self.name,
-               "--placement", self.placement, "--ns", namespace, "--log-level", self.log_level]
+               "--placement", self.placement, "--ns", namespace, "--log-level", self.log_level,
+               "--parent-pid", str(os.getpid())]
         for k, v in self.options.items():
             cmd += ["--set", f"{k}={json.dumps(v)}"]   # JSON is YAML: `--set` reads it back
         return cmd
