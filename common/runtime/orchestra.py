@@ -387,9 +387,14 @@ class DiagCollector:
           the largest; `std` is None (the windows do not carry it), `count` the ticks;
         - `overruns` (ticks longer than the period) and `rejected` messages within the
           interval, `tick_errors`, `pid`, `host`, `windows`, and the last window's `extra`.
+
+        A service restarted in between (a new pid: fault tests) is summarised over its newest
+        process only (its counters start afresh); `pids` lists every pid seen, oldest first.
         """
         out = {}
-        for name, hist in sorted(self.history.items()):
+        for name, every in sorted(self.history.items()):
+            pids = list(dict.fromkeys(d.pid for d in every))
+            hist = [d for d in every if d.pid == every[-1].pid]
             before = [d for d in hist if since_s is not None and d.stamp_s < since_s]
             inside = [d for d in hist if (since_s is None or d.stamp_s >= since_s)
                       and (until_s is None or d.stamp_s <= until_s + 1.0)]
@@ -431,6 +436,7 @@ class DiagCollector:
                 "rejected": int(last.rejected - (base.rejected if base else 0)),
                 "tick_errors": int((last.extra or {}).get("tick_errors", 0) or 0),
                 "windows": len(inside),
+                "pids": pids,
                 "extra": dict(last.extra or {}),
             }
         return out

@@ -3,6 +3,7 @@ the robot bridge's start gate, and the orchestration with a stand-in planner (re
 real Zenoh on loopback)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -185,3 +186,13 @@ def test_latency_tracker_follows_a_marker_through_the_stages():
     tr.start(Trial(marker_id=8, t_det=11.0))
     tr.expire(13.5)
     assert tr.lost == 1 and not tr.open
+
+
+def test_diag_summary_of_a_restarted_service():
+    d = DiagCollector()
+    old = [_diag(1.0, 20), _diag(2.0, 40)]
+    new = [dataclasses.replace(_diag(t, k), pid=43) for t, k in ((4.0, 20), (5.0, 40))]
+    d.add(old + new)
+    s = d.summary(since_s=0.5)["mpcc"]
+    assert s["pid"] == 43 and s["pids"] == [42, 43]
+    assert s["rate_hz"] == pytest.approx(20.0) and s["compute_ms"]["count"] == 40
