@@ -209,7 +209,8 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     while not stop_event.is_set():
         now = time.time()
         if now >= next_det:
-            publish_det(PedestrianDetections(stamp_s=now, ids=ids, positions_m=peds.detect(now - t0)))
+            publish_det(PedestrianDetections(stamp_s=now, ids=ids,
+                                             positions_m=peds.detect(now - t0)))
             next_det += det_period_s * max(1, math.floor((now - next_det) / det_period_s) + 1)
         if now >= next_path:
             publish_path(reference_path_msg(scenario, world, now))

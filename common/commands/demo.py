@@ -23,12 +23,13 @@ service's timing from its diagnostics (achieved rate, compute ms p50/p95/max, ov
 `--json` writes the summary with the metric names of EXPERIMENTS.md (runs, collision_runs,
 timeouts, task_duration_s, min_clearance_m, compute_ms per component, run_records) plus
 `services: {name: {pid, host, target_hz, rate_hz, compute_ms: {mean, std, p50, p95, max, count},
-overruns, rejected, ticks, windows, extra}}` (extra: the service's last diagnostics extra) and `mission` (t0, readiness wait, messages sent and received). compute_ms comes
-from the ~1 s diagnostics windows: mean tick-weighted, p50/p95 the tick-weighted median of the
-windows' p50/p95, max the largest, std null (not carried by the windows).
+overruns, rejected, ticks, windows, pids, extra}}` (extra: the service's last diagnostics extra)
+and `mission` (t0, readiness wait, messages sent and received, this process's CPU). compute_ms
+comes from the ~1 s diagnostics windows: mean tick-weighted, p50/p95 the tick-weighted median of
+the windows' p50/p95, max the largest, std null (not carried by the windows). See docs/demo.md.
 
 Exit code: 0 the robot passed the goal without collision; 1 the run finished with a collision or
-timed out; 2 bad arguments, scenario or config; 3 a service failed to start, died, or never
+timed out (or was interrupted); 2 bad arguments, scenario or config; 3 a service failed to start, died, or never
 became ready (its log's tail is printed; logs are kept, see --log-dir).
 """
 from __future__ import annotations
