@@ -17,6 +17,7 @@ import numpy as np
 
 from common import codec
 from common import messages as m
+from common.runtime.stats import percentiles_us
 
 
 def add_arguments(parser: argparse.ArgumentParser, kind: str) -> None:
@@ -46,11 +47,6 @@ def robot_state() -> m.RobotState:
                         omega_radps=0.05, applied_accel_mps2=0.3, applied_omega_radps=0.05)
 
 
-def _pct_us(samples_s, qs=(50, 99)) -> dict:
-    us = np.asarray(samples_s) * 1e6
-    return {f"p{q}_us": float(v) for q, v in zip(qs, np.percentile(us, qs))}
-
-
 def run_codec(args) -> dict:
     results = {}
     for label, msg in ((f"peds.predictions {args.peds}x{args.steps}",
@@ -66,8 +62,8 @@ def run_codec(args) -> dict:
             enc.append(t1 - t0)
             dec.append(t2 - t1)
         total = np.asarray(enc) + np.asarray(dec)
-        results[label] = {"bytes": len(payload), "encode": _pct_us(enc), "decode": _pct_us(dec),
-                          "encode_decode": _pct_us(total)}
+        results[label] = {"bytes": len(payload), "encode": percentiles_us(enc), "decode": percentiles_us(dec),
+                          "encode_decode": percentiles_us(total)}
         print(f"{label:<28} {len(payload):>7} B  encode p50 {results[label]['encode']['p50_us']:7.1f} us"
               f"  decode p50 {results[label]['decode']['p50_us']:7.1f} us"
               f"  both p50 {results[label]['encode_decode']['p50_us']:7.1f} us"
@@ -86,9 +82,9 @@ def run_transport(args) -> dict:
     try:
         for label, payload in payloads.items():
             rtt = np.asarray(pp.round_trips(payload, args.samples))
-            one_hop = _pct_us(rtt / 2)
+            one_hop = percentiles_us(rtt / 2)
             results[label] = {"bytes": len(payload), "one_hop": one_hop,
-                              "round_trip": _pct_us(rtt)}
+                              "round_trip": percentiles_us(rtt)}
             print(f"{label:<28} {len(payload):>7} B  one hop p50 {one_hop['p50_us']:7.1f} us"
                   f"  p99 {one_hop['p99_us']:7.1f} us  (round trip p50 "
                   f"{results[label]['round_trip']['p50_us']:.1f} us)")

@@ -30,8 +30,8 @@ class TimingWindow:
 
 
 def percentiles_us(samples_s: list[float] | np.ndarray, qs=(50, 99)) -> dict[str, float]:
-    """Percentiles of durations given in seconds, in microseconds: {"p50": .., "p99": ..}."""
+    """Percentiles of durations given in seconds, in microseconds: {"p50_us": .., "p99_us": ..}."""
     us = np.asarray(samples_s, dtype=float) * 1e6
     if us.size == 0:
-        return {f"p{q}": float("nan") for q in qs}
-    return {f"p{q}": float(v) for q, v in zip(qs, np.percentile(us, qs))}
+        return {f"p{q}_us": float("nan") for q in qs}
+    return {f"p{q}_us": float(v) for q, v in zip(qs, np.percentile(us, qs))}
