@@ -15,7 +15,6 @@ the same problem, on the same recorded inputs, in one run.
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 
@@ -110,7 +109,7 @@ def run(args, kind: str) -> int:
     from common.sim.scenarios import load_scenario
     from services.mpcc.config import load_config
     from services.mpcc.core import Mpcc
-    from services.mpcc.solver import GaussNewtonHpipm, IpoptSolver, OptiIpopt, make_solver
+    from services.mpcc.solver import OptiIpopt, make_solver
 
     world = WorldConfig()
     overrides = {"solver": args.solver} if args.solver else {}

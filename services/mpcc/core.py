@@ -31,7 +31,7 @@ from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from services.mpcc.config import MpccConfig
-from services.mpcc.model import NX, PathWindow, Rollout, project_points, rollout
+from services.mpcc.model import NX, PathWindow, Rollout, project_points
 from services.mpcc.solver import NU, OcpProblem, make_solver
 
 _ABSURD = 1e4  # a warm-start value beyond this (m, rad, m/s) is garbage: re-initialise
@@ -310,23 +310,25 @@ class Mpcc:
         used = 0
         if peds is not None and peds.shape[0] > 0 and n_slots > 0:
             o = peds[:, 1:, :]                                       # (n, N, 2) at k = 1..N
-            d_pred = np.min(np.linalg.norm(o - pbar[None], axis=2), axis=1)
-            order = np.argsort(d_pred)[:n_slots]
+            diff = o - pbar[None]
+            dist = np.sqrt(np.einsum("nkd,nkd->nk", diff, diff))    # (n, N)
+            order = np.argsort(dist.min(axis=1))[:n_slots]
             used = order.size
-            o = o[order]                                             # (m, N, 2)
+            o, diff, dist = o[order], diff[order], dist[order]
             d = self.robot.radius_m + ped_r + self.config.safety_margin_m
             if L.nonconvex:
                 a[:, :used, :] = np.transpose(o, (1, 0, 2))
                 b[:, :used] = d
             else:
-                diff = o - pbar[None]
-                nrm = np.linalg.norm(diff, axis=2, keepdims=True)
-                # coincident points: push along the direction from the robot's position now
-                alt = o - x0[None, None, :2]
-                alt_n = np.linalg.norm(alt, axis=2, keepdims=True)
-                heading = np.array([math.cos(x0[2]), math.sin(x0[2])])
-                A = np.where(nrm > 1e-6, diff / np.maximum(nrm, 1e-12),
-                             np.where(alt_n > 1e-6, alt / np.maximum(alt_n, 1e-12), heading))
+                A = diff / np.maximum(dist, 1e-12)[..., None]
+                close = dist <= 1e-6
+                if np.any(close):
+                    # previous plan exactly on the pedestrian: push along the direction from the
+                    # robot's position now (or its heading if that coincides too)
+                    alt = o[close] - x0[:2]
+                    alt_n = np.linalg.norm(alt, axis=1, keepdims=True)
+                    heading = np.array([math.cos(x0[2]), math.sin(x0[2])])
+                    A[close] = np.where(alt_n > 1e-6, alt / np.maximum(alt_n, 1e-12), heading)
                 bb = np.einsum("mkd,mkd->mk", A, o) - d              # A^T (o - A d) = A^T o - d
                 a[:, :used, :] = np.transpose(A, (1, 0, 2))
                 b[:, :used] = bb.T
@@ -349,7 +351,7 @@ class Mpcc:
                 if shift > 0:
                     extra_u = np.repeat(inputs[-1:], shift, axis=0)
                     inputs = np.vstack([inputs[shift:], extra_u])
-                    tail = rollout(states[-1], extra_u[:, :2], h)[1:]
+                    tail = self._euler_tail(states[-1], extra_u[:, :2])
                     states = np.vstack([states[shift:], tail])
                 psi = x_meas[2] + 2 * math.pi * round((states[0, 2] - x_meas[2]) / (2 * math.pi))
                 states = states.copy()
@@ -361,6 +363,14 @@ class Mpcc:
         else:
             init = "cold"
         return self._guess_along_path(x_meas, s0, cpath, v_ref), init
+
+    def _euler_tail(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """States after x under inputs (explicit Euler: an initial guess needs no accuracy)."""
+        out = np.empty((inputs.shape[0], NX))
+        for i, (a, w) in enumerate(inputs):
+            x = x + self.h * np.array([x[3] * math.cos(x[2]), x[3] * math.sin(x[2]), w, a, x[3]])
+            out[i] = x
+        return out
 
     def _guess_along_path(self, x_meas, s0, cpath, v_ref) -> np.ndarray:
         N, h, r = self.N, self.h, self.robot

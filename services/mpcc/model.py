@@ -130,12 +130,16 @@ class PathWindow:
         self.s_start_m = float(s_robot_m - back_m)
         self.seg_len_m = float(seg_len_m)
         s = self.s_start_m + seg_len_m * np.arange(segments + 1)
-        self.knots_p = polyline.point(s)
         d = 0.5 * seg_len_m
-        tan = polyline.point(s + d) - polyline.point(s - d)
+        pts = polyline.point(np.concatenate([s, s + d, s - d]))   # one call: knots, ahead, behind
+        m = segments + 1
+        self.knots_p = pts[:m]
+        tan = pts[m:2 * m] - pts[2 * m:]
         n = np.linalg.norm(tan, axis=1, keepdims=True)
-        fallback = polyline.tangent(s)
-        self.knots_t = np.where(n > 1e-9, tan / np.maximum(n, 1e-12), fallback)
+        if np.all(n > 1e-9):
+            self.knots_t = tan / n
+        else:
+            self.knots_t = np.where(n > 1e-9, tan / np.maximum(n, 1e-12), polyline.tangent(s))
 
     def eval(self, s_m: np.ndarray):
         return hermite_eval_np(s_m, self.s_start_m, self.seg_len_m, self.knots_p, self.knots_t)
@@ -145,6 +149,10 @@ def project_points(polyline, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """Vectorised projection of points (n, 2) onto a polyline (end segments extended):
     returns arc lengths (n,), foot points (n, 2) and unit tangents (n, 2) there."""
     pts = polyline.points_m
+    if pts.shape[0] == 2:   # one segment (the straight road): closed form, no search
+        t0 = polyline.tangent(0.0)
+        s = (points_m - pts[0]) @ t0
+        return s, pts[0] + s[:, None] * t0, np.broadcast_to(t0, points_m.shape)
     seg = np.diff(pts, axis=0)
     seg_len = np.linalg.norm(seg, axis=1)
     tang = seg / seg_len[:, None]
