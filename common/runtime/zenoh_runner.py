@@ -82,9 +82,6 @@ class _Context:
     def rejected(self, name: str) -> int:
         return self._runner.inputs[name].rejected
 
-    def rejected(self, name: str) -> int:
-        return self._runner.inputs[name].rejected
-
     def publish(self, name: str, msg: Any) -> None:
         self._runner.publish(name, msg)
 
