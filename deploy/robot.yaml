@@ -35,3 +35,9 @@ services:
       # left the robot blind for its last second and it drove into a pedestrian it had been
       # avoiding (measured, docs/faults.md); 6 s is the predictions' own horizon (N_PRM)
       predictions_forget_age_s: 6.0
+      # speed cap while the pedestrians are unknown (predictions older than 0.5 s: predictor
+      # dead, laptop link lost). The slower the robot creeps towards pedestrians it cannot see,
+      # the more time the planners have once the link is back: a 3 s cut just before a head-on
+      # encounter left 0.055-0.072 m of clearance at 0.25 m/s (3 runs), -0.004-0.037 m at the
+      # MPCC's default 0.5 m/s (5 runs, one graze), measured
+      unknown_speed_mps: 0.25

@@ -175,13 +175,17 @@ def test_predictor_killed_robot_slows_down_and_recovers(split_run):
     run.wait(lambda: run.last_state()["t"] >= slow["t"] + 1.0, 10.0, "1 s at reduced speed")
     t_restart = time.time()
     run.start_service("predictor")
-    fresh = run.wait(lambda: run.first("pred", t_restart, lambda p: p["n"] > 0), RESTART_TIMEOUT_S,
-                     "predictions from the restarted predictor")
+    back = run.wait(lambda: run.first("pred", t_restart, lambda p: True), RESTART_TIMEOUT_S,
+                    "predictions from the restarted predictor")
+    # its first message comes before its first detections: no tracks, which the MPCC takes for
+    # an empty road (a known gap, docs/faults.md); recovery is judged from the first tracks
+    fresh = run.wait(lambda: run.first("pred", t_restart, lambda p: p["n"] > 0), 10.0,
+                     "tracked pedestrians from the restarted predictor")
     recovered = run.wait(lambda: run.first("plan", fresh["t"], lambda p: p["vend"] > cap + 0.5),
                          10.0, "plans at full speed again")
     faster = run.wait(lambda: run.first("state", fresh["t"], lambda s: s["v"] >= cap + 0.5), 10.0,
                       "the robot faster again")
-    slow_phase = [s for s in run.log["state"] if slow["t"] <= s["t"] < fresh["t"]]
+    slow_phase = [s for s in run.log["state"] if slow["t"] <= s["t"] < back["t"]]
     diag_unknown = any(d["svc"] == "mpcc" and d["extra"].get("peds_unknown")
                        for d in run.log["diag"] if d["t"] > t_kill)
     _others_untouched(run, pids, "predictor")
@@ -190,7 +194,8 @@ def test_predictor_killed_robot_slows_down_and_recovers(split_run):
             capped_plan_after_last_prediction_s=unknown["t"] - last_pred,
             predictions_age_limit_s=cfg.predictions_max_age_s, reduced_speed_mps=cap,
             reduced_after_kill_s=slow["t"] - t_kill,
-            predictions_after_restart_s=fresh["t"] - t_restart,
+            predictions_after_restart_s=back["t"] - t_restart,
+            tracks_after_restart_s=fresh["t"] - t_restart,
             full_speed_plan_after_predictions_s=recovered["t"] - fresh["t"],
             faster_after_predictions_s=faster["t"] - fresh["t"])
     assert unknown["t"] - last_pred <= cfg.predictions_max_age_s + 0.05 + SLACK_S
