@@ -60,9 +60,9 @@ class MpccConfig:
     rate_hz: float = bounded(20.0, 0.1, 1000.0)         # node update rate
     max_pedestrians: int = bounded(16, 0, 64)           # nearest by predicted distance; the rest dropped
     collision: str = choice("linearised", COLLISION_MODES)  # paper's half-space, or ||p - o|| >= r + r_obs
-    solver: str = choice("rti", SOLVERS)                 # rti: one Gauss-Newton SQP step per update (hpipm)
-    sqp_max_iterations: int = bounded(10, 1, 200)       # for solver 'sqp'
-    sqp_tolerance: float = bounded(1e-6, 1e-12, 1.0)    # max |step| [m, rad, m/s] to stop SQP
+    solver: str = choice("sqp", SOLVERS)                 # sqp: Gauss-Newton steps (hpipm) until the step is small
+    sqp_max_iterations: int = bounded(3, 1, 200)        # for solver 'sqp' (rti: always 1)
+    sqp_tolerance: float = bounded(0.05, 1e-12, 10.0)   # max |step| [m, rad, m/s] that ends the SQP
     max_extra_iterations: int = bounded(2, 0, 50)       # more Gauss-Newton steps for a plan the check refuses
     qp_max_iterations: int = bounded(50, 5, 1000)       # hpipm interior-point iterations
     qp_mode: str = choice("speed_abs", ("speed_abs", "speed", "balance", "robust"))  # hpipm's preset

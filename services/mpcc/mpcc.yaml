@@ -4,9 +4,9 @@ dt_s: 0.05                   # h [s]
 rate_hz: 20.0                # node update rate [Hz]
 max_pedestrians: 16          # nearest pedestrians by predicted distance; unused slots are dummies
 collision: linearised        # linearised (paper, A^T p <= b) | nonconvex (||p - o|| >= r + r_obs, LMPCC baseline of [Brito 2019])
-solver: rti                  # rti (Gauss-Newton real-time iteration, hpipm) | sqp (Gauss-Newton SQP, hpipm) | ipopt (reference)
-sqp_max_iterations: 10       # solver sqp only
-sqp_tolerance: 1.0e-6        # solver sqp: stop when max |step| below [m, rad, m/s]
+solver: sqp                  # sqp (Gauss-Newton SQP, hpipm; measured best, see README) | rti (one Gauss-Newton step per update) | ipopt (reference)
+sqp_max_iterations: 3        # solver sqp: at most this many QPs per update (1.4 on average in random-16)
+sqp_tolerance: 0.05          # solver sqp: stop when max |step| below this [m, rad, m/s]
 max_extra_iterations: 2      # rti/sqp: more Gauss-Newton steps when the plan check refuses a plan (collision margin)
 qp_max_iterations: 50        # hpipm interior-point iterations per QP
 qp_mode: speed_abs           # hpipm preset: speed_abs (measured fastest here, same solutions) | speed | balance | robust

@@ -1,4 +1,5 @@
-"""MPCC core on the real solver (hpipm RTI): closed loops with the model's own exact integrator.
+"""MPCC core on the real solver (the default: Gauss-Newton SQP with hpipm): closed loops with the
+model's own exact integrator.
 
 No timing asserts: the machine is shared, timings are noisy.
 """
@@ -195,16 +196,16 @@ def test_bad_config_file_is_refused_naming_the_field(tmp_path):
     assert "slack.collision_linear" in str(exc.value)
 
 
-@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
-def test_other_solvers_are_selectable_and_agree_with_rti(mpcc, solver):
-    """ipopt (the converged reference) and SQP solve the same problem: same first command
-    as RTI on a simple case within a small tolerance."""
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_other_solvers_are_selectable_and_agree_with_the_default(mpcc, solver):
+    """ipopt (the converged reference) and RTI solve the same problem: same first command
+    as the default solver on a simple case within a small tolerance."""
     other = Mpcc(load_config(solver=solver), WorldConfig())
     ped = static_predictions(np.array([[4.0, 0.2]]), 0.0)
     state = RobotState(0.0, 0.0, 0.0, 0.0, 1.5)
     for m in (mpcc, other):
         m.reset()
-    # a few updates so that RTI has converged on the static problem
+    # a few updates so that RTI has converged on the static problem too
     for k in range(6):
         t = k * H
         a = mpcc.step(state, ped, ROAD, None, t)
