@@ -95,10 +95,26 @@ class Mpcc:
     # ------------------------------------------------------------------ the update
     def step(self, state: RobotState, predictions: PedestrianPredictions | None, path: ReferencePath,
              guidance: GuidanceTrajectories | None, now_s: float) -> MpccResult:
+        """One update at time now_s [s]: the command (first step of the plan, or braking), the plan
+        and the outcome. Never raises: an unexpected error brakes with status braking:internal-error."""
         t0 = time.perf_counter()
+        try:
+            return self._step(state, predictions, path, guidance, now_s, t0)
+        except Exception as exc:  # noqa: BLE001 - the control loop must always get a command
+            self._warm = None
+            x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
+            res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "internal-error", "lmpcc", -1)
+            return self._finish(res, t0, {"error": f"{type(exc).__name__}: {exc}"[:200]})
+
+    def _step(self, state, predictions, path, guidance, now_s, t0) -> MpccResult:
         c, N, h = self.config, self.N, self.h
         extra: dict = {}
-        ref = self._reference(path)
+        try:
+            ref = self._reference(path)
+        except ValueError:   # fewer than two distinct waypoints: nothing to follow
+            x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
+            res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "bad-path", "lmpcc", -1)
+            return self._finish(res, t0, extra)
         # ---------------- method: guidance if usable
         method, g_path, g_speed, g_id = "lmpcc", None, None, -1
         g_age = -1.0

@@ -221,3 +221,24 @@ def test_nonconvex_collision_option_builds_and_avoids(mpcc):
     clearance = np.min(np.linalg.norm(log["p"] - [5.0, 0.15], axis=1)) - D_NEED
     assert clearance >= 0.0
     assert log["p"][-1, 0] > 6.0
+
+
+def test_degenerate_path_brakes_instead_of_raising(mpcc):
+    mpcc.reset()
+    bad = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0, waypoints_m=np.array([[3.0, 0.0], [3.0, 0.0]]))
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), None, bad, None, 0.0)
+    assert_command_sane(res.command)
+    assert res.status == "braking:bad-path"
+
+
+def test_unexpected_error_brakes_instead_of_raising(mpcc, monkeypatch):
+    mpcc.reset()
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(mpcc.solver, "solve", boom)
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), None, ROAD, None, 0.0)
+    assert_command_sane(res.command)
+    assert res.status == "braking:internal-error"
+    assert "solver exploded" in res.extra["error"]
