@@ -39,5 +39,5 @@ services:
       # dead, laptop link lost). The slower the robot creeps towards pedestrians it cannot see,
       # the more time the planners have once the link is back: a 3 s cut just before a head-on
       # encounter left 0.055-0.072 m of clearance at 0.25 m/s (3 runs), -0.004-0.037 m at the
-      # MPCC's default 0.5 m/s (5 runs, one graze), measured
+      # MPCC's default 0.5 m/s (6 runs, one graze), measured
       unknown_speed_mps: 0.25
