@@ -30,7 +30,7 @@ services:
       # strikes just after one; 0.3 s (3 missed periods of the 10 Hz guidance) keeps it well within
       guidance_max_age_s: 0.3
       # predictions older than predictions_max_age_s (0.5 s) mark the pedestrians unknown (speed
-      # capped at 0.5 m/s) but keep constraining the plan, extrapolated along the pedestrians'
+      # capped at unknown_speed_mps) but keep constraining the plan, extrapolated along the pedestrians'
       # velocities, until this age. With the MPCC's default 2 s a 3 s cut of the laptop link
       # left the robot blind for its last second and it drove into a pedestrian it had been
       # avoiding (measured, docs/faults.md); 6 s is the predictions' own horizon (N_PRM)
