@@ -27,10 +27,10 @@ spline:                      # contouring path: C1 cubic Hermite segments in arc
   segments: 8                # [-]
   segment_length_m: 1.0      # [m]
   back_m: 0.5                # window starts this far behind the robot [m]
-guidance_max_age_s: 0.5      # older guidance -> LMPCC on the reference path [s]
+guidance_max_age_s: 0.3      # older guidance -> LMPCC on the reference path [s]; 0.5 switched 0.51-0.54 s after a crash (docs/faults.md)
 predictions_max_age_s: 0.5   # older or lost predictions -> pedestrians unknown, reduced speed [s]
-predictions_forget_age_s: 2.0  # predictions older than this are not used for constraints at all [s]
-unknown_speed_mps: 0.5       # speed cap while pedestrians are unknown [m/s]
+predictions_forget_age_s: 6.0  # predictions older than this are not used for constraints at all [s]; 2 s left the robot blind in a 3 s link cut (docs/faults.md)
+unknown_speed_mps: 0.25      # speed cap while pedestrians are unknown [m/s]; 0.5 grazed a pedestrian once in 6 link cuts (docs/faults.md)
 safety_margin_m: 0.02        # added to r + r_obs in the collision constraints (absorbs the RTI linearisation error) [m]
 collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]

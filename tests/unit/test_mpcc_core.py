@@ -166,12 +166,12 @@ def test_lost_predictions_cap_the_speed(mpcc):
         res = mpcc.step(RobotState(t, *x[:4]), static_predictions(ped, t), ROAD, None, t)
         t += H
     assert not res.extra["peds_unknown"]
-    for _ in range(60):   # predictions stop arriving: after 0.5 s the speed is capped at 0.5 m/s
+    for _ in range(60):   # predictions stop arriving: after their max age the speed is capped
         res = mpcc.step(RobotState(t, *x[:4]), None, ROAD, None, t)
         x = rk4_step(x, np.array([res.command.accel_mps2, res.command.omega_radps]), H, lib=np)
         t += H
     assert res.extra["peds_unknown"]
-    assert x[3] <= 0.5 + 1e-6
+    assert x[3] <= mpcc.config.unknown_speed_mps + 1e-6
 
 
 @pytest.mark.parametrize("override, field", [
