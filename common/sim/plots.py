@@ -22,6 +22,7 @@ from matplotlib.patches import Circle  # noqa: E402
 from common.sim.metrics import QUANTILE_LEVELS_PCT  # noqa: E402
 from common.sim.paper import METHOD_TITLES, SCENARIO_TITLES  # noqa: E402
 
+SHORT_TITLES = {"lmpcc": "LMPCC", "guidance": "G-MPCC", "orca": "ORCA", "straight": "pursuit"}
 METHOD_COLOURS = {"lmpcc": "tab:blue", "guidance": "tab:orange", "orca": "tab:green",
                   "straight": "tab:gray"}
 
@@ -78,14 +79,14 @@ def plot_bench(doc: dict, path: str | Path) -> Path:
                 continue
             for comp, qs in met.get("compute_ms_quantiles", {}).items():
                 boxes.append(_quantile_box(list(QUANTILE_LEVELS_PCT), qs,
-                                           f"{METHOD_TITLES.get(m, m)}\n{comp}"))
+                                           f"{SHORT_TITLES.get(m, m)}: {comp}"))
                 colours.append(METHOD_COLOURS.get(m, "tab:purple"))
         if boxes:
             parts = ax.bxp(boxes, patch_artist=True, showfliers=True, widths=0.6)
             for patch, c in zip(parts["boxes"], colours):
                 patch.set_facecolor(c)
                 patch.set_alpha(0.5)
-            ax.tick_params(axis="x", labelsize=6)
+            ax.tick_params(axis="x", labelsize=7, labelrotation=60)
         if j == 0:
             ax.set_ylabel("compute per update [ms]\n(box p25-p75, whiskers p5-p95, dot max)")
         ax.set_yscale("log")
