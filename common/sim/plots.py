@@ -186,8 +186,9 @@ def _road_edges(ax, wp: np.ndarray, half: float) -> None:
         a, b = wp[i], wp[i + 1]
         tan = (b - a) / np.linalg.norm(b - a)
         n = np.array([-tan[1], tan[0]])
-        a2 = a - tan * (2.0 if i == 0 else 0.0)
-        b2 = b + tan * (2.0 if i == len(wp) - 2 else 0.0)
+        # the road goes on beyond the path's ends (the axes clip it)
+        a2 = a - tan * (100.0 if i == 0 else 0.0)
+        b2 = b + tan * (100.0 if i == len(wp) - 2 else 0.0)
         for side in (1, -1):
             p, q = a2 + side * half * n, b2 + side * half * n
             ax.plot([p[0], q[0]], [p[1], q[1]], "k-", lw=1.5)
