@@ -74,9 +74,12 @@ METHOD_SERVICES = {"guidance": SERVICE_ORDER,
 # the lockstep simulation's compute_ms
 TIMED_COMPONENTS = ("predictor", "guidance", "mpcc")
 # inputs that must have received something before a mission starts: they prove the links
-# bridge -> planners and predictor -> planners (both publish every tick even before t0). Inputs a
-# service does not have are ignored.
-READY_INPUTS = {"guidance": ("state", "predictions"), "mpcc": ("state", "predictions")}
+# bridge -> planners (the bridge publishes every tick even before t0). Not predictions: the
+# predictor publishes only while detections arrive, and the mission's first detections come at
+# t0. The predictor is proven alive and linked by its liveliness token and diagnostics (as every
+# service); until its first predictions reach the MPCC after t0, the MPCC treats the
+# pedestrians as unknown and caps the speed. Inputs a service does not have are ignored.
+READY_INPUTS = {"guidance": ("state",), "mpcc": ("state",)}
 INTERRUPTED = "interrupted"   # outcome of a mission stopped from outside before its end
 
 

@@ -74,6 +74,10 @@ class MpccConfig:
     predictions_max_age_s: float = bounded(0.5, 0.0, 60.0)    # older (or lost) -> pedestrians unknown
     predictions_forget_age_s: float = bounded(6.0, 0.0, 600.0)  # older predictions are not used at all
     unknown_speed_mps: float = bounded(0.25, 0.0, 20.0)        # speed cap while pedestrians are unknown
+    # no predictions received yet -> pedestrians unknown (speed cap), not a clear road: a robot
+    # whose predictor or detector is not up yet must not drive at full speed among people.
+    # False: no predictions = no pedestrians (a planner used without any predictor)
+    predictions_required: bool = True
     safety_margin_m: float = bounded(0.02, 0.0, 1.0)          # added to r + r_obs in the constraints only
     collision_tolerance_m: float = bounded(0.0, 0.0, 1.0)     # check: refuse a plan closer than r + r_obs - this
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s

@@ -15,8 +15,10 @@
 - Road: n_k^T p_k within +-(road_width/2 - r) of the reference path, linearised at pbar_k.
 - Safety: a failed solve, a non-finite or infeasible plan is never sent; the robot brakes along
   the last feasible plan (curvature kept, deceleration `robot.brake_accel_mps2`). Predictions older
-  than `predictions_max_age_s`, or lost after having been present, cap the speed at
-  `unknown_speed_mps`.
+  than `predictions_max_age_s`, lost after having been present, or never received (with
+  `predictions_required`, the default: a predictor or detector not up yet is not an empty road)
+  cap the speed at `unknown_speed_mps`. A predictions message with no pedestrians from a live
+  predictor is an empty road.
 """
 from __future__ import annotations
 
@@ -303,8 +305,8 @@ class Mpcc:
             self._had_predictions = True
             self._last_predictions = pred
         pred = self._last_predictions
-        if pred is None:
-            return None, self.world.pedestrian_radius_m, False, -1.0
+        if pred is None:   # never received: unknown unless the caller has no predictor at all
+            return None, self.world.pedestrian_radius_m, c.predictions_required, -1.0
         age = float(now_s - pred.stamp_s)
         unknown = age > c.predictions_max_age_s
         radius = float(pred.radius_m) if math.isfinite(pred.radius_m) else self.world.pedestrian_radius_m

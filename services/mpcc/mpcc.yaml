@@ -31,6 +31,7 @@ guidance_max_age_s: 0.3      # older guidance -> LMPCC on the reference path [s]
 predictions_max_age_s: 0.5   # older or lost predictions -> pedestrians unknown, reduced speed [s]
 predictions_forget_age_s: 6.0  # predictions older than this are not used for constraints at all [s]; 2 s left the robot blind in a 3 s link cut (docs/faults.md)
 unknown_speed_mps: 0.25      # speed cap while pedestrians are unknown [m/s]; 0.5 grazed a pedestrian once in 6 link cuts (docs/faults.md)
+predictions_required: true   # no predictions received yet = pedestrians unknown (speed cap), not an empty road: the predictor or detector may not be up yet; false only without any predictor
 safety_margin_m: 0.02        # added to r + r_obs in the collision constraints (absorbs the RTI linearisation error) [m]
 collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]

@@ -4,7 +4,8 @@ publishes robot/cmd (the plan's first step) and mpcc/plan at `rate_hz` (default 
 Clock: ctx.now_s only. Without robot state nothing is published (nothing to plan from). Without
 guidance, or with guidance older than `guidance_max_age_s`, the core runs as LMPCC and says so in
 the diagnostics (`method`). Predictions are re-sampled to the MPCC's own time by their stamps;
-stale or lost predictions cap the speed (`unknown_speed_mps`). A failed solve publishes the
+stale, lost or never received predictions (the predictor publishes only while its detector feed
+is live) cap the speed (`unknown_speed_mps`; `predictions_required`). A failed solve publishes the
 braking command along the last feasible plan, never silence. Without a reference path the
 straight road of EXPERIMENTS.md ((0, 0) -> (25, 0), the world's road width and preferred speed)
 is used.

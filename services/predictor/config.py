@@ -19,6 +19,12 @@ class PredictorConfig:
     """
 
     rate_hz: float = bounded(20.0, 0.1, 1000.0)             # peds/predictions publication
+    # predictions are published only while the detector feed is live: at least one detections
+    # message processed, the newest received less than this long ago. A dead detector must not
+    # read as "no pedestrians": without predictions the planners see them age and treat the
+    # pedestrians as unknown. 0.5 s: ten missed periods of the 20 Hz detector, as the MPCC's
+    # predictions_max_age_s
+    detections_timeout_s: float = bounded(0.5, 0.01, 60.0)
     horizon_steps: int = bounded(120, 0, 2000)              # N_PRM (Table I): 120 steps ...
     dt_s: float = bounded(0.05, 0.001, 1.0)                 # ... of h = 0.05 s: 6 s
     radius_m: float | None = bounded(None, 0.0, 5.0)        # null: the world's pedestrian radius

@@ -5,6 +5,14 @@ Each tick at `rate_hz` (default 20 Hz), at time t = ctx.now_s: every detection m
 since the last tick (a QUEUE input, none lost to a faster detector) is incorporated in stamp
 order, each at its own stamp; tracks undetected for track_timeout_s are deleted; the predictions
 are made from the filters' latest state predicted to t, over horizon_steps steps of dt_s.
+
+Predictions are published only while the detector feed is live: at least one detections message
+has been processed and the newest arrived (runner's clock) less than `detections_timeout_s`
+before t. Otherwise nothing is published, because an empty prediction would claim "no
+pedestrians" when nothing is known: before the first detections (a predictor started or
+restarted before its detector) and after the detector, its link or an injector stopped. The
+planners then see their last predictions age and treat the pedestrians as unknown. Tracks are
+still deleted after track_timeout_s while the feed is down (`diagnostics_extra`: feed_live).
 """
 from __future__ import annotations
 
@@ -26,16 +34,26 @@ class PredictorNode(Node):
         self.rate_hz = config.rate_hz
         self.core = Predictor(config, radius_m=world.pedestrian_radius_m)
         self.messages = 0
+        self.feed_live = False
+        self.withheld = 0          # ticks without publication: no live detector feed
 
     def tick(self, ctx: TickContext) -> None:
         batch = sorted(ctx.drain("detections"), key=lambda d: d.stamp_s)
         for detections in batch:
             self.core.update(detections)
         self.messages += len(batch)
-        ctx.publish("predictions", self.core.step(None, ctx.now_s))
+        received_s = ctx.received_s("detections")
+        self.feed_live = (self.messages > 0 and received_s is not None
+                          and ctx.now_s - received_s < self.config.detections_timeout_s)
+        if self.feed_live:
+            ctx.publish("predictions", self.core.step(None, ctx.now_s))
+        else:
+            self.core.prune(ctx.now_s)   # the track timeout runs on without a feed
+            self.withheld += 1
 
     def diagnostics_extra(self) -> dict:
-        return {**self.core.stats(), "messages": self.messages}
+        return {**self.core.stats(), "messages": self.messages, "feed_live": self.feed_live,
+                "withheld": self.withheld}
 
 
 def build_node(config_path: str | None = None, world: WorldConfig | None = None,

@@ -3,6 +3,9 @@
 The truth is known: inject runs with `--t0`, so pedestrian i is at start_i + v_i (t_w - t0) at
 wall time t_w, and predictions are stamped with the predictor's wall clock. Every check is made
 in the stamps (no assumption on how fast the processes run).
+
+The predictor publishes only while its detector feed is live (services/predictor/node.py): the
+rig knows it is up from its diagnostics, and checks it said nothing before the first detections.
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import numpy as np
 import pytest
 
 from common import keys
-from common.messages import PedestrianDetections, PedestrianPredictions
+from common.messages import PedestrianDetections, PedestrianPredictions, ServiceDiagnostics
 from common.runtime.client import Client
 from common.runtime.session import SessionOptions
 from tests.conftest import endpoint, wait_until
@@ -39,22 +42,27 @@ def _truth(pedestrians, t_s: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Rig:
-    def __init__(self, procs, ns, *inject_args):
+    def __init__(self, procs, ns, *inject_args, predictor_args=()):
         self.procs = procs
         self.ep = endpoint()
         self.predictor = procs.start("service", "predictor", "--listen", self.ep, "--ns", ns,
-                                     name="predictor")
+                                     *predictor_args, name="predictor")
         # the test listens too: peers do not route for each other, so inject connects to both
         self.test_ep = endpoint()
         self.client = Client(SessionOptions(connect=(self.ep,), listen=(self.test_ep,)), ns)
         self.predictions = self.client.subscribe(keys.PEDS_PREDICTIONS, PedestrianPredictions)
         self.detections = self.client.subscribe(keys.PEDS_DETECTIONS, PedestrianDetections)
+        self.diag = self.client.subscribe(f"{keys.DIAG_PREFIX}/predictor", ServiceDiagnostics)
         self.seen: list[PedestrianPredictions] = []
         self.dets: list[PedestrianDetections] = []
-        try:
-            wait_until(lambda: self.more(1), 20.0, message="predictions from the predictor")
+        self.diags: list[ServiceDiagnostics] = []
+        try:   # up and linked: its diagnostics reach the test (predictions need detections)
+            wait_until(lambda: self.more() is not None and self.diags, 20.0,
+                       message="diagnostics from the predictor")
         except AssertionError:
             raise AssertionError("predictor did not come up:\n" + procs.log(self.predictor))
+        assert self.seen == [], "predictions before any detection: an empty road claimed"
+        assert self.diags[-1].extra["feed_live"] is False
         self.t0_s = time.time()
         self.inject = procs.start("inject", *inject_args, "--t0", repr(self.t0_s),
                                   "--connect", self.ep, "--connect", self.test_ep, "--ns", ns,
@@ -63,6 +71,7 @@ class Rig:
     def more(self, n=0):
         self.seen.extend(self.predictions.take(0.05))
         self.dets.extend(self.detections.take(0.0))
+        self.diags.extend(self.diag.take(0.0))
         return self.seen if len(self.seen) >= n else []
 
     def close(self):
@@ -73,8 +82,8 @@ class Rig:
 def rig_factory(procs, ns):
     rigs = []
 
-    def make(*inject_args):
-        rig = Rig(procs, ns, *inject_args)
+    def make(*inject_args, predictor_args=()):
+        rig = Rig(procs, ns, *inject_args, predictor_args=predictor_args)
         rigs.append(rig)
         return rig
 
@@ -88,9 +97,13 @@ PEDS = [{"start": [2.0, -2.0], "goal": [12.0, 2.0], "speed_mps": 1.2},
         {"start": [8.0, 3.0], "goal": [8.0, -3.0], "speed_mps": 0.7}]
 
 
+DETECTIONS_TIMEOUT_S = 3.0   # longer than the 1 s track timeout: the deletion is seen published
+
+
 def test_predictor_service_tracks_injected_pedestrians_then_drops_them(tmp_path, rig_factory, procs):
     scenario = _scenario(tmp_path, "three", PEDS)
-    rig = rig_factory("--scenario", scenario, "--seed", "1", "--rate", "20")
+    rig = rig_factory("--scenario", scenario, "--seed", "1", "--rate", "20",
+                      predictor_args=("--set", f"detections_timeout_s={DETECTIONS_TIMEOUT_S}"))
     # tracks appear
     wait_until(lambda: rig.more() and rig.seen[-1].count == 3, 20.0, message="three tracks")
     t_first = next(p.stamp_s for p in rig.seen if p.count == 3)
@@ -126,6 +139,31 @@ def test_predictor_service_tracks_injected_pedestrians_then_drops_them(tmp_path,
             assert pred.count == 3, pred.stamp_s - last_det_s
     gone = next(p.stamp_s for p in rig.seen if p.stamp_s > last_det_s and p.count == 0)
     assert gone >= last_det_s + 1.0
+    # and the predictor falls silent once the feed is older than detections_timeout_s (the
+    # arrival of the last detections is a little after its stamp: 0.25 s of scheduling slack)
+    time.sleep(DETECTIONS_TIMEOUT_S + 1.0)
+    rig.more()
+    last_pred_s = max(p.stamp_s for p in rig.seen)
+    assert DETECTIONS_TIMEOUT_S - 0.05 <= last_pred_s - last_det_s <= DETECTIONS_TIMEOUT_S + 0.05 + 0.25
+    wait_until(lambda: rig.more() is not None and rig.diags[-1].stamp_s > last_pred_s
+               and rig.diags, 5.0, message="diagnostics after the silence")
+    assert rig.diags[-1].extra["feed_live"] is False
+
+
+def test_predictor_service_stops_publishing_when_the_detections_stop(tmp_path, rig_factory, procs):
+    """Default detections_timeout_s (0.5 s < the 1 s track timeout): after the detector stops,
+    predictions (still with the tracks) go on for 0.5 s, then nothing: never an empty road."""
+    rig = rig_factory("--scenario", _scenario(tmp_path, "three", PEDS), "--seed", "3")
+    wait_until(lambda: rig.more() and rig.seen[-1].count == 3, 20.0, message="three tracks")
+    t_tracks = rig.seen[-1].stamp_s
+    wait_until(lambda: rig.more() and rig.seen[-1].stamp_s > t_tracks + 0.5, 20.0)
+    procs.stop(rig.inject)
+    time.sleep(1.5)
+    rig.more()
+    last_det_s = max(d.stamp_s for d in rig.dets)
+    after = [p for p in rig.seen if p.stamp_s > last_det_s]
+    assert after and all(p.count == 3 for p in after)
+    assert 0.5 - 0.05 <= after[-1].stamp_s - last_det_s <= 0.5 + 0.05 + 0.25
 
 
 def test_predictor_service_keeps_crossing_pedestrians_apart_without_ids(tmp_path, rig_factory):

@@ -5,8 +5,9 @@ would), because the test process itself sits in the host's namespace and cannot 
 "hosts". The time base is `common.runtime.orchestra`'s (as `gmpcc demo`):
 
 - it waits until every service of --wait-for holds its liveliness token and the links are
-  proven: robot/state, peds/predictions and mpcc/plan reach it, and the guidance planner's and
-  the MPCC's diagnostics show robot state and predictions received (across the veth link);
+  proven: robot/state and mpcc/plan reach it, the predictor's diagnostics reach it (across the
+  veth link: the predictor publishes predictions only once detections flow, from t0), and the
+  guidance planner's and the MPCC's diagnostics show robot state received (across the link);
 - then t0 = now: it publishes the reference path at t0 and every --path-period-s (republished,
   so a restarted planner gets it again), and from t0 the scenario's pedestrians as detections
   (`PedestrianSet.detect(t - t0)`, ids given) at --detect-rate-hz. The robot bridge is started
@@ -46,8 +47,9 @@ from common.runtime.session import SessionOptions, add_zenoh_arguments
 from common.sim.scenarios import load_scenario
 
 LOOP_PERIOD_S = 0.01   # the recorder's poll period: well below the 20 ms of robot/state
-# inputs whose traffic proves the links before t0 (as orchestra.READY_INPUTS)
-READY_INPUTS = {"guidance": ("state", "predictions"), "mpcc": ("state", "predictions")}
+# inputs whose traffic proves the links before t0 (as orchestra.READY_INPUTS: not predictions,
+# which need detections)
+READY_INPUTS = {"guidance": ("state",), "mpcc": ("state",)}
 
 
 def _args(argv=None) -> argparse.Namespace:
@@ -91,6 +93,7 @@ def main(argv=None) -> int:
         publish_path = link.publisher(keys.PATH_REFERENCE)
         alive: set[str] = set()
         seen: set[str] = set()                 # kinds of message received before t0
+        diag_from: set[str] = set()            # services whose diagnostics reached us
         inputs_ok: dict[str, bool] = {}
         t0 = next_det = next_path = None
         while not stop.is_set() and time.monotonic() - started < args.duration_s:
@@ -100,7 +103,8 @@ def main(argv=None) -> int:
                 (alive.add if is_alive else alive.discard)(svc)
                 _record(out, "alive", rx, svc=svc, alive=is_alive)
             if (t0 is None and all(s in alive for s in wanted)
-                    and {"state", "pred", "plan"} <= seen
+                    and {"state", "plan"} <= seen
+                    and ("predictor" in diag_from or "predictor" not in wanted)
                     and all(inputs_ok.get(s, s not in wanted) for s in READY_INPUTS)):
                 t0 = next_det = next_path = now
                 _record(out, "t0", now, t0=t0)
@@ -132,6 +136,7 @@ def main(argv=None) -> int:
             for msg in diag.take():
                 _record(out, "diag", now, svc=msg.service, t=msg.stamp_s, pid=msg.pid,
                         extra=msg.extra, inputs=msg.inputs)
+                diag_from.add(msg.service)
                 if msg.service in READY_INPUTS:
                     inputs_ok[msg.service] = all(
                         (msg.inputs.get(i) or {}).get("received", 0) > 0

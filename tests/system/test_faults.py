@@ -177,15 +177,18 @@ def test_predictor_killed_robot_slows_down_and_recovers(split_run):
     run.start_service("predictor")
     back = run.wait(lambda: run.first("pred", t_restart, lambda p: True), RESTART_TIMEOUT_S,
                     "predictions from the restarted predictor")
-    # its first message comes before its first detections: no tracks, which the MPCC takes for
-    # an empty road (a known gap, docs/faults.md); recovery is judged from the first tracks
+    # it publishes only once detections reach it, so its first message already has the tracks
+    # (before, an empty first message lifted the cap for a tick: docs/faults.md)
     fresh = run.wait(lambda: run.first("pred", t_restart, lambda p: p["n"] > 0), 10.0,
                      "tracked pedestrians from the restarted predictor")
+    assert back["n"] > 0, "the restarted predictor claimed an empty road"
     recovered = run.wait(lambda: run.first("plan", fresh["t"], lambda p: p["vend"] > cap + 0.5),
                          10.0, "plans at full speed again")
     faster = run.wait(lambda: run.first("state", fresh["t"], lambda s: s["v"] >= cap + 0.5), 10.0,
                       "the robot faster again")
     slow_phase = [s for s in run.log["state"] if slow["t"] <= s["t"] < back["t"]]
+    # the fastest planned speed between the restart and the first tracks: the cap must hold
+    before_tracks = [p["vend"] for p in run.log["plan"] if t_restart <= p["t"] < fresh["t"]]
     diag_unknown = any(d["svc"] == "mpcc" and d["extra"].get("peds_unknown")
                        for d in run.log["diag"] if d["t"] > t_kill)
     _others_untouched(run, pids, "predictor")
@@ -196,11 +199,14 @@ def test_predictor_killed_robot_slows_down_and_recovers(split_run):
             reduced_after_kill_s=slow["t"] - t_kill,
             predictions_after_restart_s=back["t"] - t_restart,
             tracks_after_restart_s=fresh["t"] - t_restart,
+            max_plan_speed_before_tracks_mps=max(before_tracks, default=float("nan")),
+            max_state_speed_slow_phase_mps=max(s["v"] for s in slow_phase),
             full_speed_plan_after_predictions_s=recovered["t"] - fresh["t"],
             faster_after_predictions_s=faster["t"] - fresh["t"])
     assert unknown["t"] - last_pred <= cfg.predictions_max_age_s + 0.05 + SLACK_S
     assert slow["t"] - t_kill <= cfg.predictions_max_age_s + (s_kill["v"] - cap) / accel_min + 2 * SLACK_S + 0.3
     assert max(s["v"] for s in slow_phase) <= cap + 0.02
+    assert all(v <= cap + 1e-3 for v in before_tracks)
     assert diag_unknown
 
 

@@ -58,6 +58,9 @@ def test_headon_two_hosts_completes_without_collision(split_run):
     plans = run.log.after("plan", t0)
     guided = sum(p["m"] == "guidance" for p in plans)
     assert run.log.after("guid", t0) and run.log.after("pred", t0)
+    # ... and the predictor said nothing before the mission's first detections at t0 (no
+    # empty road claimed while nothing was known)
+    assert all(p["t"] >= t0 for p in run.log["pred"])
     assert guided >= 0.8 * len(plans), run.summary()
     print(f"\ntwo hosts: {obs.outcome} in {obs.duration_s:.2f} s, min clearance "
           f"{obs.min_clearance_m:.3f} m, {guided}/{len(plans)} plans following guidance")

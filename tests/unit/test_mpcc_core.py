@@ -33,6 +33,12 @@ def static_predictions(peds_m: np.ndarray, t_s: float, steps: int = 60) -> Pedes
                                  velocities_mps=np.zeros((n, 2)), covariances_m2=np.zeros((n, steps + 1, 2, 2)))
 
 
+def empty_predictions(t_s: float) -> PedestrianPredictions:
+    """A live predictor's "no pedestrians": count 0, stamped now (not the absence of predictions,
+    which the MPCC treats as pedestrians unknown)."""
+    return static_predictions(np.zeros((0, 2)), t_s)
+
+
 def assert_command_sane(cmd, world=WorldConfig()):
     r = world.robot
     for v in (cmd.v_mps, cmd.omega_radps, cmd.accel_mps2):
@@ -42,14 +48,17 @@ def assert_command_sane(cmd, world=WorldConfig()):
     assert r.brake_accel_mps2 - 1e-9 <= cmd.accel_mps2 <= r.accel_max_mps2 + 1e-9
 
 
-def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0):
-    """Drive the straight road; returns a log of positions, speeds, statuses."""
+def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0, predictions=True):
+    """Drive the straight road; returns a log of positions, speeds, statuses. Without `peds_m`
+    the road is empty (explicit empty predictions each step); `predictions=False` sends none."""
     mpcc.reset()
     x = np.zeros(5)
     log = {"p": [], "v": [], "status": [], "method": [], "plans": []}
     t = 0.0
     while t < t_max_s and x[0] <= 25.0:
-        pred = static_predictions(peds_m, t) if peds_m is not None else None
+        pred = None
+        if predictions:
+            pred = static_predictions(peds_m if peds_m is not None else np.zeros((0, 2)), t)
         guid = guidance_fn(t) if guidance_fn is not None else None
         res = mpcc.step(RobotState(t, *x[:4]), pred, ROAD, guid, t)
         assert_command_sane(res.command)
@@ -107,18 +116,18 @@ def test_garbage_warm_start_gets_a_defined_answer(mpcc, garbage):
     mpcc.reset()
     N = mpcc.N
     mpcc.set_warm_start(np.full((N + 1, 5), garbage), np.full((N, 2), garbage), stamp_s=0.0)
-    res = mpcc.step(RobotState(0.05, 0.0, 0.0, 0.0, 1.0), None, ROAD, None, 0.05)
+    res = mpcc.step(RobotState(0.05, 0.0, 0.0, 0.0, 1.0), empty_predictions(0.05), ROAD, None, 0.05)
     assert_command_sane(res.command)
     assert np.all(np.isfinite(res.plan.states))
     assert res.status == "ok" or res.status.startswith("braking:")
     # and the next update plans normally again
-    res = mpcc.step(RobotState(0.1, 0.05, 0.0, 0.0, 1.1), None, ROAD, None, 0.1)
+    res = mpcc.step(RobotState(0.1, 0.05, 0.0, 0.0, 1.1), empty_predictions(0.1), ROAD, None, 0.1)
     assert res.status == "ok"
 
 
 def test_non_finite_state_brakes_with_a_finite_command(mpcc):
     mpcc.reset()
-    res = mpcc.step(RobotState(0.0, float("nan"), 0.0, 0.0, 1.0), None, ROAD, None, 0.0)
+    res = mpcc.step(RobotState(0.0, float("nan"), 0.0, 0.0, 1.0), empty_predictions(0.0), ROAD, None, 0.0)
     assert_command_sane(res.command)
     assert res.status.startswith("braking:")
 
@@ -152,7 +161,7 @@ def test_plan_follows_the_guidance_side(mpcc, side):
 def test_stale_guidance_falls_back_to_lmpcc(mpcc):
     mpcc.reset()
     g = guidance_around(1.0)(0.0)
-    res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), None, ROAD, g, 1.0)   # 1 s old > 0.5 s
+    res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(1.0), ROAD, g, 1.0)  # 1 s old > 0.3 s
     assert res.method == "lmpcc"
     assert res.extra["guidance_age_s"] == pytest.approx(1.0)
 
@@ -172,6 +181,35 @@ def test_lost_predictions_cap_the_speed(mpcc):
         t += H
     assert res.extra["peds_unknown"]
     assert x[3] <= mpcc.config.unknown_speed_mps + 1e-6
+
+
+def test_predictions_never_received_cap_the_speed(mpcc):
+    """No predictor or detector up yet: pedestrians unknown, not an empty road."""
+    assert mpcc.config.predictions_required
+    log = closed_loop(mpcc, predictions=False, t_max_s=5.0)
+    cap = mpcc.config.unknown_speed_mps
+    assert np.max(log["v"]) <= cap + 1e-6
+    assert np.max(log["v"]) == pytest.approx(cap, abs=0.02)   # capped, not stopped
+    assert all(s == "ok" for s in log["status"])
+    res = mpcc.step(RobotState(log["t"], *log["x_final"][:4]), None, ROAD, None, log["t"])
+    assert res.extra["peds_unknown"] and res.extra["predictions_age_s"] == -1.0
+
+
+def test_explicit_empty_predictions_are_an_empty_road(mpcc):
+    """A live predictor's count-0 message: no pedestrians, full speed (2 m/s)."""
+    log = closed_loop(mpcc, t_max_s=5.0)
+    assert np.max(log["v"]) == pytest.approx(2.0, abs=0.05)
+    res = mpcc.step(RobotState(log["t"], *log["x_final"][:4]), empty_predictions(log["t"]), ROAD,
+                    None, log["t"])
+    assert not res.extra["peds_unknown"]
+
+
+def test_predictions_not_required_is_the_old_behaviour():
+    """predictions_required=False: a planner without any predictor, no predictions = no
+    pedestrians (full speed)."""
+    m = Mpcc(load_config(predictions_required=False), WorldConfig())
+    log = closed_loop(m, predictions=False, t_max_s=5.0)
+    assert np.max(log["v"]) == pytest.approx(2.0, abs=0.05)
 
 
 @pytest.mark.parametrize("override, field", [
@@ -226,7 +264,7 @@ def test_nonconvex_collision_option_builds_and_avoids(mpcc):
 def test_degenerate_path_brakes_instead_of_raising(mpcc):
     mpcc.reset()
     bad = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0, waypoints_m=np.array([[3.0, 0.0], [3.0, 0.0]]))
-    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), None, bad, None, 0.0)
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(0.0), bad, None, 0.0)
     assert_command_sane(res.command)
     assert res.status == "braking:bad-path"
 
@@ -238,7 +276,7 @@ def test_unexpected_error_brakes_instead_of_raising(mpcc, monkeypatch):
         raise RuntimeError("solver exploded")
 
     monkeypatch.setattr(mpcc.solver, "solve", boom)
-    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), None, ROAD, None, 0.0)
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(0.0), ROAD, None, 0.0)
     assert_command_sane(res.command)
     assert res.status == "braking:internal-error"
     assert "solver exploded" in res.extra["error"]

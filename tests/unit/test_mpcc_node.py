@@ -4,9 +4,16 @@ from __future__ import annotations
 import numpy as np
 
 from common import keys
-from common.messages import RobotState
+from common.messages import PedestrianPredictions, RobotState
 from common.runtime.node import Bus, BusContext
 from services.mpcc.node import build_node
+
+
+def empty_predictions(t_s: float) -> PedestrianPredictions:
+    """A live predictor's "no pedestrians" (count 0, stamped now)."""
+    return PedestrianPredictions(stamp_s=t_s, dt_s=0.05, radius_m=0.3, ids=np.zeros(0, np.int64),
+                                 positions_m=np.zeros((0, 121, 2)), velocities_mps=np.zeros((0, 2)),
+                                 covariances_m2=np.zeros((0, 121, 2, 2)))
 
 
 def test_node_publishes_nothing_without_state_then_plans():
@@ -20,6 +27,7 @@ def test_node_publishes_nothing_without_state_then_plans():
     assert got["cmd"] == [] and got["plan"] == []
     assert node.diagnostics_extra()["status"] == "no-state"
     bus.publish(keys.ROBOT_STATE, RobotState(0.0, 0.0, 0.0, 0.0, 0.5))
+    bus.publish(keys.PEDS_PREDICTIONS, empty_predictions(0.05))     # an empty road
     ctx.tick(0.05)
     assert len(got["cmd"]) == 1 and len(got["plan"]) == 1
     cmd, plan = got["cmd"][0], got["plan"][0]
@@ -28,7 +36,22 @@ def test_node_publishes_nothing_without_state_then_plans():
     extra = node.diagnostics_extra()
     assert extra["method"] == "lmpcc" and extra["status"] == "ok"
     assert extra["solve_ms"] > 0 and extra["guidance_age_s"] == -1.0
+    assert extra["peds_unknown"] is False
     assert node.rate_hz == 20.0
+
+
+def test_node_without_predictions_caps_the_speed():
+    """No predictions received yet (predictor or detector not up): pedestrians unknown."""
+    node = build_node()
+    bus = Bus(through_codec=True)
+    cmds = []
+    bus.subscribe(keys.ROBOT_CMD, cmds.append)
+    ctx = BusContext(node, bus)
+    bus.publish(keys.ROBOT_STATE, RobotState(0.0, 0.0, 0.0, 0.0, 0.5))
+    ctx.tick(0.05)
+    assert len(cmds) == 1 and cmds[0].status == "ok"
+    assert cmds[0].accel_mps2 < 0          # 0.5 m/s is above the 0.25 m/s cap: slowing down
+    assert node.diagnostics_extra()["peds_unknown"] is True
 
 
 def test_node_overrides_and_bad_override():

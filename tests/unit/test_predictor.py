@@ -209,8 +209,50 @@ def test_node_processes_the_queue_in_stamp_order_and_predicts_to_now():
     assert node.rate_hz == 20.0
 
 
+def test_node_publishes_only_while_the_detector_feed_is_live():
+    """Nothing before the first detections (a started or restarted predictor must not claim an
+    empty road), predictions while they arrive, silence within detections_timeout_s + one tick
+    after they stop (a dead detector), predictions again once they resume. Simulated time."""
+    bus = Bus(through_codec=True)
+    node = build_node()
+    ctx = BusContext(node, bus)
+    out: list[PedestrianPredictions] = []
+    bus.subscribe(keys.PEDS_PREDICTIONS, out.append)
+    period_s, timeout_s = 1.0 / node.rate_hz, node.config.detections_timeout_s
+    assert timeout_s == 0.5
+
+    def run(t_from_s: float, t_to_s: float, detect: bool) -> None:
+        for k in range(int(round(t_from_s / period_s)), int(round(t_to_s / period_s))):
+            t = round(k * period_s, 9)
+            ctx.now_s = t                 # arrivals are stamped with the runner's clock
+            if detect:
+                bus.publish(keys.PEDS_DETECTIONS, PedestrianDetections(
+                    stamp_s=t, ids=np.array([3]), positions_m=np.array([[t, 0.0]])))
+            ctx.tick(t)
+
+    run(0.0, 1.0, detect=False)
+    assert out == [] and node.diagnostics_extra()["feed_live"] is False
+    assert node.diagnostics_extra()["withheld"] == 20
+    run(1.0, 2.0, detect=True)            # first detections at t = 1.0: published that tick
+    assert [p.stamp_s for p in out][0] == 1.0 and len(out) == 20
+    assert all(p.count == 1 for p in out) and node.diagnostics_extra()["feed_live"] is True
+    t_last = 1.95                          # the newest detections
+    run(2.0, 4.0, detect=False)
+    after = [p.stamp_s for p in out if p.stamp_s > t_last]
+    assert max(after) <= t_last + timeout_s + period_s      # silent within timeout + one tick
+    assert max(after) >= t_last + timeout_s - period_s - 1e-9   # ... not before the timeout
+    assert all(p.count == 1 for p in out)  # the track was kept while publishing (1 s timeout)
+    assert node.diagnostics_extra()["feed_live"] is False
+    assert node.core.deleted == 1          # the track timeout still runs without a feed
+    n = len(out)
+    run(4.0, 4.2, detect=True)             # the detector is back
+    assert len(out) == n + 4 and out[n].stamp_s == 4.0 and out[-1].count == 1
+
+
 def test_bad_predictor_config_names_the_field():
     with pytest.raises(ConfigError, match="track_timeout_s"):
         build_node(track_timeout_s=0.0)
     with pytest.raises(ConfigError, match="horizon_step"):
         build_node(horizon_step=10)
+    with pytest.raises(ConfigError, match="detections_timeout_s"):
+        build_node(detections_timeout_s=0.0)
