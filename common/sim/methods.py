@@ -40,20 +40,29 @@ def build_service_node(service: str, config_path: str | None, world: WorldConfig
     return module.build_node(config_path, world=world, **overrides)
 
 
+# Attributes under which a service node keeps its algorithm core (services/*/node.py).
+_CORE_ATTRIBUTES = ("core", "planner")
+
+
 def reset_node(node: Node, seed: int) -> bool:
-    """Reset a node between runs (`node.reset(seed=...)` or `node.reset()`); False if it has none."""
-    reset = getattr(node, "reset", None)
-    if reset is None:
-        return False
-    try:
-        params = inspect.signature(reset).parameters
-    except (TypeError, ValueError):
-        params = {}
-    if "seed" in params:
-        reset(seed=seed)
-    else:
-        reset()
-    return True
+    """Reset a node between runs: `node.reset(seed=...)` or `node.reset()`; failing that, the
+    reset of its algorithm core (`node.core` / `node.planner`, whose state is the run's state:
+    warm starts, tracks, graphs, random streams; the node itself keeps only diagnostics).
+    False if there is neither: the caller rebuilds the node."""
+    for target in (node, *(getattr(node, a, None) for a in _CORE_ATTRIBUTES)):
+        reset = getattr(target, "reset", None)
+        if target is None or reset is None:
+            continue
+        try:
+            params = inspect.signature(reset).parameters
+        except (TypeError, ValueError):
+            params = {}
+        if "seed" in params:
+            reset(seed=seed)
+        else:
+            reset()
+        return True
+    return False
 
 
 @dataclass

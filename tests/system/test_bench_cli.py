@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from common.sim.lockstep import run_once
+from common.sim.lockstep import LockstepSim
 from common.sim.scenarios import load_scenario
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
@@ -96,13 +96,19 @@ def test_plot_run_draws_a_png(tmp_path):
 
 
 @pytest.mark.skipif(not HAVE_MPCC, reason="services.mpcc.node not there yet")
-def test_lmpcc_finishes_random4_seed0_without_collision():
-    result, sim = run_once(load_scenario("random-4"), "lmpcc", 0)
-    sim.close()
+def test_lmpcc_finishes_random4_seed0_without_collision_deterministically():
+    sim = LockstepSim(load_scenario("random-4"), "lmpcc")
+    result = sim.run(0)
     rec = result.record
     assert rec.outcome == "success", rec
     assert not rec.collided, rec
     assert result.compute_ms["mpcc"].size > 100
+    mpcc = sim.nodes["mpcc"]
+    sim.run(1)
+    again = sim.run(0).record      # the same MPCC, reset between runs
+    assert sim.nodes["mpcc"] is mpcc
+    assert (again.duration_s, again.min_clearance_m) == (rec.duration_s, rec.min_clearance_m)
+    sim.close()
 
 
 @pytest.mark.skipif(not HAVE_MPCC, reason="services.mpcc.node not there yet")
