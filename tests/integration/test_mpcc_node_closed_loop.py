@@ -66,4 +66,4 @@ def test_random4_closed_loop_through_the_codec_reaches_the_goal_without_collisio
 def test_lost_predictions_slow_the_robot_down():
     ok, t, _, node, cmds, speeds = run(0, drop_predictions_after_s=2.0, t_max_s=5.0)
     assert node.diagnostics_extra()["peds_unknown"] is True
-    assert max(speeds[-20:]) <= 0.5 + 1e-6
+    assert max(speeds[-20:]) <= node.core.config.unknown_speed_mps + 1e-6
