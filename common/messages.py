@@ -120,6 +120,24 @@ class PedestrianPredictions:
                                  + self.velocities_mps[:, None, :] * dt_before[None, :, None])
         return out
 
+    def position_std_at(self, times_s: np.ndarray) -> np.ndarray:
+        """Standard deviation [m] along the most uncertain axis (sqrt of the largest eigenvalue of
+        the position covariance), (n, len(times_s)), linearly interpolated in the prediction steps
+        and held at the last step beyond the horizon."""
+        times_s = np.asarray(times_s, dtype=float)
+        k = self.covariances_m2.shape[1]
+        if self.count == 0 or k == 0:
+            return np.zeros((self.count, times_s.size))
+        rel = np.clip((times_s - self.stamp_s) / self.dt_s, 0.0, k - 1)
+        j0 = np.minimum(np.floor(rel).astype(int), max(k - 2, 0))
+        frac = (rel - j0)[None, :]
+        j1 = np.minimum(j0 + 1, k - 1)
+        c0, c1 = self.covariances_m2[:, j0], self.covariances_m2[:, j1]
+        cov = c0 + (c1 - c0) * frac[..., None, None]
+        a, b, d = cov[..., 0, 0], 0.5 * (cov[..., 0, 1] + cov[..., 1, 0]), cov[..., 1, 1]
+        lam_max = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b ** 2)
+        return np.sqrt(np.maximum(lam_max, 0.0))
+
 
 @message("robot.state")
 class RobotState:

@@ -79,6 +79,10 @@ class MpccConfig:
     # False: no predictions = no pedestrians (a planner used without any predictor)
     predictions_required: bool = True
     safety_margin_m: float = bounded(0.02, 0.0, 1.0)          # added to r + r_obs in the constraints only
+    # prediction uncertainty: the constraints also keep this many standard deviations of each
+    # predicted position (most uncertain axis, from the predictions' covariances), capped
+    uncertainty_sigmas: float = bounded(1.0, 0.0, 10.0)
+    uncertainty_margin_max_m: float = bounded(0.15, 0.0, 2.0)
     collision_tolerance_m: float = bounded(0.0, 0.0, 1.0)     # check: refuse a plan closer than r + r_obs - this
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
     init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID
