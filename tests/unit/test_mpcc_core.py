@@ -280,3 +280,29 @@ def test_unexpected_error_brakes_instead_of_raising(mpcc, monkeypatch):
     assert_command_sane(res.command)
     assert res.status == "braking:internal-error"
     assert "solver exploded" in res.extra["error"]
+
+
+def test_prediction_uncertainty_widens_the_berth(mpcc):
+    """A static pedestrian whose prediction has a 0.1 m standard deviation is passed with about
+    one more standard deviation of clearance than the same pedestrian predicted exactly."""
+    ped = np.array([[10.0, 0.2]])
+
+    def passed_clearance(std_m: float) -> float:
+        mpcc.reset()
+        x = np.zeros(5)
+        t, clear = 0.0, np.inf
+        while t < 20.0 and x[0] <= 25.0:
+            pred = static_predictions(ped, t)
+            pred = PedestrianPredictions(pred.stamp_s, pred.dt_s, pred.radius_m, pred.ids, pred.positions_m,
+                                         pred.velocities_mps, pred.covariances_m2 + np.eye(2) * std_m ** 2)
+            res = mpcc.step(RobotState(t, *x[:4]), pred, ROAD, None, t)
+            x = rk4_step(x, np.array([res.command.accel_mps2, res.command.omega_radps]), H, lib=np)
+            clear = min(clear, float(np.linalg.norm(x[:2] - ped[0])) - D_NEED)
+            t += H
+        assert x[0] > 25.0
+        return clear
+
+    exact, uncertain = passed_clearance(0.0), passed_clearance(0.1)
+    print(f"clearance exact {exact:.3f} m, with 0.1 m std {uncertain:.3f} m")
+    assert exact >= 0.0
+    assert uncertain >= exact + 0.08   # 1 sigma (config uncertainty_sigmas) = 0.1 m, less slack
