@@ -66,6 +66,10 @@ class Processes:
     def start(self, *args: str, name: str = "proc", stdout=None) -> subprocess.Popen:
         """Start `gmpcc ARGS` (fresh interpreter, never a fork of the test process)."""
         err = open(self.log_dir / f"{name}-{len(self.started)}.err", "w")
+        if args and args[0] == "service":
+            # a service also exits by itself if this test process dies without its finalizers
+            # (pytest killed by a timeout): no orphan keeps publishing into later tests
+            args = (*args, "--parent-pid", os.getpid())
         p = subprocess.Popen(gmpcc_cmd(*args), cwd=ROOT, stdout=stdout or subprocess.DEVNULL,
                              stderr=err, text=True)
         p.log_path = err.name
