@@ -1,18 +1,14 @@
 """`gmpcc bench` and `gmpcc plot` end to end, as a user runs them (fresh interpreters)."""
-import importlib.util
 import json
 import subprocess
 import sys
 
-import pytest
 
 from common.sim.lockstep import LockstepSim
 from common.sim.scenarios import load_scenario
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
                       "compute_ms")
-HAVE_MPCC = importlib.util.find_spec("services.mpcc.node") is not None
-HAVE_GUIDANCE = importlib.util.find_spec("services.guidance.node") is not None
 
 
 def _gmpcc(*args, cwd=None, timeout=240):
@@ -95,7 +91,6 @@ def test_plot_run_draws_a_png(tmp_path):
     assert png.stat().st_size > 10_000
 
 
-@pytest.mark.skipif(not HAVE_MPCC, reason="services.mpcc.node not there yet")
 def test_lmpcc_finishes_random4_seed0_without_collision_deterministically():
     sim = LockstepSim(load_scenario("random-4"), "lmpcc")
     result = sim.run(0)
@@ -111,7 +106,6 @@ def test_lmpcc_finishes_random4_seed0_without_collision_deterministically():
     sim.close()
 
 
-@pytest.mark.skipif(not HAVE_MPCC, reason="services.mpcc.node not there yet")
 def test_bench_lmpcc_two_runs(tmp_path):
     out = _gmpcc("bench", "--scenarios", "random-4", "--methods", "lmpcc", "--runs", "2",
                  "--no-progress", "--json", str(tmp_path / "l.json"))
@@ -121,9 +115,6 @@ def test_bench_lmpcc_two_runs(tmp_path):
     assert "mpcc" in doc["results"]["random-4"]["lmpcc"]["compute_ms"]
 
 
-@pytest.mark.skipif(not (HAVE_MPCC and HAVE_GUIDANCE and
-                         importlib.util.find_spec("services.guidance.plotting") is not None),
-                    reason="guidance or MPCC service not there yet")
 def test_plot_guidance_state_time_view(tmp_path):
     png = tmp_path / "g.png"
     out = _gmpcc("plot", "--guidance", "--scenario", "headon-2", "--seed", "0", "--time", "0.5",

@@ -2,19 +2,13 @@
 pedestrians injected in real time, the run judged from outside (slow: real time)."""
 from __future__ import annotations
 
-import importlib.util
 
-import pytest
 
 from common.sim.lockstep import run_once
 from common.sim.scenarios import load_scenario
 from tests.conftest import pid_alive
 from tests.system.demo_helpers import installed_gmpcc, read_json, run_gmpcc, service_pids
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("services.mpcc.node") is None
-    or importlib.util.find_spec("services.guidance.node") is None,
-    reason="the MPCC and guidance services are not installed")
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
                       "compute_ms")

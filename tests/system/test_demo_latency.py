@@ -2,16 +2,10 @@
 first command of an MPCC tick that had them."""
 from __future__ import annotations
 
-import importlib.util
 
-import pytest
 
 from tests.system.demo_helpers import read_json, run_gmpcc
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("services.mpcc.node") is None
-    or importlib.util.find_spec("services.guidance.node") is None,
-    reason="the MPCC and guidance services are not installed")
 
 
 def test_latency_bench_short(tmp_path):

@@ -20,7 +20,7 @@ from common.runtime.orchestra import (DiagCollector, Link, RunObserver, ServiceG
 from common.sim.metrics import SUCCESS, TIMEOUT
 from common.sim.scenarios import PedestrianSet, load_scenario, scenario_from_dict
 from services.robot_bridge.node import build_node as build_bridge
-from tests.conftest import ROOT, pid_alive, unique_ns, wait_until
+from tests.conftest import ROOT, pid_alive, unique_ns
 
 
 def _peds(starts, vels):

@@ -3,16 +3,10 @@ diagnostics) while the robot still completes the run; the MPCC at 20 Hz uses the
 guidance re-sampled to its own time by the guidance's stamps (services/mpcc/core.py)."""
 from __future__ import annotations
 
-import importlib.util
 
-import pytest
 
 from tests.system.demo_helpers import read_json, run_gmpcc
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("services.mpcc.node") is None
-    or importlib.util.find_spec("services.guidance.node") is None,
-    reason="the MPCC and guidance services are not installed")
 
 RATES_HZ = {"robot_bridge": 50.0, "predictor": 20.0, "guidance": 10.0, "mpcc": 20.0}
 
