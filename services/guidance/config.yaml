@@ -25,7 +25,7 @@ goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-
 horizon_reductions: 2        # retries with a shorter horizon when no goal or no path is found
 horizon_reduction_factor: 0.6  # [-] horizon multiplier per retry
 adaptive_horizon: true       # begin one reduction level above the previous iteration's (grows back)
-multi_goal: false            # goal row across the road (beyond the paper; default by measurement)
+multi_goal: false            # goal row across the road (beyond the paper). Off: it lowers collisions (200 runs: random-8 1 -> 0, random-16 5 -> 2) but its trajectories change ID (and side) during a head-on encounter (README)
 goal_count: 5                # [goals] goals in the row
 
 # Propagation of segment/trajectory IDs
