@@ -56,3 +56,18 @@ class Polyline:
         """True once p lies beyond the path's end (across the normal through the last point):
         the success condition of EXPERIMENTS.md (x > 25 on the straight road)."""
         return float(np.dot(np.asarray(p_m, float) - self.points_m[-1], self._tangents[-1])) > 0.0
+
+
+def road_edges(waypoints_m: np.ndarray, half_width_m: float, extend_m: float):
+    """The road's two edges as straight pieces: yields (side, normal, a, b) per path segment and
+    side (+1 left, -1 right), a and b the edge's end points at `half_width_m` from the path, the
+    first and last segments extended by `extend_m` beyond the path's ends (the road goes on)."""
+    pts = np.asarray(waypoints_m, dtype=float)
+    for i in range(len(pts) - 1):
+        a, b = pts[i], pts[i + 1]
+        tangent = (b - a) / np.linalg.norm(b - a)
+        normal = np.array([-tangent[1], tangent[0]])
+        a = a - tangent * (extend_m if i == 0 else 0.0)
+        b = b + tangent * (extend_m if i == len(pts) - 2 else 0.0)
+        for side in (1.0, -1.0):
+            yield side, normal, a + side * half_width_m * normal, b + side * half_width_m * normal

@@ -20,7 +20,7 @@ import numpy as np
 
 from common import keys
 from common.config import WorldConfig, bounded
-from common.geometry import Polyline
+from common.geometry import Polyline, road_edges
 from common.messages import PedestrianPredictions, ReferencePath, RobotState, VelocityCommand
 from common.runtime.node import Input, Node, Output
 from common.sim.methods import MethodUnavailable
@@ -88,22 +88,14 @@ class OrcaNode(Node):
                                      c.time_horizon_s, c.time_horizon_obst_s,
                                      r.radius_m + c.safety_margin_m, r.v_max_mps)
         half = path_msg.road_width_m / 2.0
-        pts = self._path.points_m
         thick_m = 0.2   # the edges are thin walls just outside the road
-        for i in range(len(pts) - 1):
-            a, b = pts[i], pts[i + 1]
-            t = (b - a) / np.linalg.norm(b - a)
-            n = np.array([-t[1], t[0]])
-            # extend the first and last segments so the walls enclose the robot beyond the ends
-            a2 = a - t * (50.0 if i == 0 else 0.0)
-            b2 = b + t * (50.0 if i == len(pts) - 2 else 0.0)
-            for side in (1.0, -1.0):
-                inner_a, inner_b = a2 + side * half * n, b2 + side * half * n
-                outer_a, outer_b = inner_a + side * thick_m * n, inner_b + side * thick_m * n
-                poly = [inner_a, inner_b, outer_b, outer_a]
-                if _signed_area(poly) < 0:   # RVO2 wants counter-clockwise polygons
-                    poly = poly[::-1]
-                sim.add_obstacle([tuple(map(float, p)) for p in poly])
+        # the end segments extend 50 m so that the walls enclose the robot beyond the path's ends
+        for side, n, inner_a, inner_b in road_edges(self._path.points_m, half, 50.0):
+            outer_a, outer_b = inner_a + side * thick_m * n, inner_b + side * thick_m * n
+            poly = [inner_a, inner_b, outer_b, outer_a]
+            if _signed_area(poly) < 0:   # RVO2 wants counter-clockwise polygons
+                poly = poly[::-1]
+            sim.add_obstacle([tuple(map(float, p)) for p in poly])
         sim.process_obstacles()
         sim.add_agent((0.0, 0.0), c.neighbor_dist_m, c.max_neighbors, c.time_horizon_s,
                       c.time_horizon_obst_s, r.radius_m + c.safety_margin_m, r.v_max_mps,

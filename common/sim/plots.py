@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from common.geometry import road_edges  # noqa: E402
 from common.sim.metrics import QUANTILE_LEVELS_PCT  # noqa: E402
 from common.sim.paper import METHOD_TITLES, SCENARIO_TITLES  # noqa: E402
 
@@ -182,16 +183,9 @@ def _time_line(ax, xy: np.ndarray, t: np.ndarray, norm, cmap, **kw):
 
 
 def _road_edges(ax, wp: np.ndarray, half: float) -> None:
-    for i in range(len(wp) - 1):
-        a, b = wp[i], wp[i + 1]
-        tan = (b - a) / np.linalg.norm(b - a)
-        n = np.array([-tan[1], tan[0]])
-        # the road goes on beyond the path's ends (the axes clip it)
-        a2 = a - tan * (100.0 if i == 0 else 0.0)
-        b2 = b + tan * (100.0 if i == len(wp) - 2 else 0.0)
-        for side in (1, -1):
-            p, q = a2 + side * half * n, b2 + side * half * n
-            ax.plot([p[0], q[0]], [p[1], q[1]], "k-", lw=1.5)
+    # the road goes on beyond the path's ends (the axes clip it)
+    for _side, _n, p, q in road_edges(wp, half, 100.0):
+        ax.plot([p[0], q[0]], [p[1], q[1]], "k-", lw=1.5)
 
 
 def _save(fig, path) -> Path:
