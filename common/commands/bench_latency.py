@@ -171,11 +171,25 @@ class LatencyTracker:
         return out
 
 
+
+def _decoded(tap, msg_type: type) -> tuple[list, int]:
+    """The tap's new samples decoded as `msg_type`, each with its receive time [s], and the
+    number that did not decode (counted, not fatal: the benchmark goes on)."""
+    from common import codec
+
+    out, errors = [], 0
+    for _key, payload, t_rx in tap.take():
+        try:
+            out.append((codec.decode(payload, expected=msg_type), t_rx))
+        except codec.DecodeError:
+            errors += 1
+    return out, errors
+
 def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             warmup_s: float, world: WorldConfig, ready_timeout_s: float,
             stop_event: threading.Event, with_guidance: bool) -> dict:
     """Run the mission with markers and return {latency_ms, services, ...} (see module doc)."""
-    from common import codec, keys
+    from common import keys
     from common.messages import (GuidanceTrajectories, PedestrianDetections,
                                  PedestrianPredictions, RobotState, ServiceDiagnostics,
                                  VelocityCommand)
@@ -227,29 +241,21 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             next_marker = stamp + interval_s + rng.uniform(0.0, mpcc_period_s)
         # arrivals, in stream order: predictions before guidance before commands (a later
         # stage's message is only matched against an earlier stage's arrival time)
-        for _k, payload, t_rx in pred_tap.take():
-            if not any(tr.t_pred is None for tr in tracker.open):
-                continue   # nothing to look for: do not decode
-            try:
-                p = codec.decode(payload, expected=PedestrianPredictions)
-            except codec.DecodeError:
-                decode_errors += 1
-                continue
-            tracker.predictions(p.ids, t_rx)
+        if any(tr.t_pred is None for tr in tracker.open):
+            preds, errors = _decoded(pred_tap, PedestrianPredictions)
+            decode_errors += errors
+            for p, t_rx in preds:
+                tracker.predictions(p.ids, t_rx)
+        else:
+            pred_tap.take()   # nothing to look for: do not decode
         if guid_tap is not None:
-            for _k, payload, t_rx in guid_tap.take():
-                try:
-                    g = codec.decode(payload, expected=GuidanceTrajectories)
-                except codec.DecodeError:
-                    decode_errors += 1
-                    continue
+            guids, errors = _decoded(guid_tap, GuidanceTrajectories)
+            decode_errors += errors
+            for g, t_rx in guids:
                 tracker.guidance(float(g.stamp_s), t_rx)
-        for _k, payload, t_rx in cmd_tap.take():
-            try:
-                c = codec.decode(payload, expected=VelocityCommand)
-            except codec.DecodeError:
-                decode_errors += 1
-                continue
+        cmds, errors = _decoded(cmd_tap, VelocityCommand)
+        decode_errors += errors
+        for c, t_rx in cmds:
             tracker.command(float(c.stamp_s), t_rx)
         tracker.expire(time.time())
         diag.add(diag_inbox.take())
