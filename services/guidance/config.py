@@ -37,6 +37,8 @@ class SelectionConfig:
     velocity_weight: float = bounded(100.0, 0.0, 1e6)      # w_V [s/m]
     acceleration_weight: float = bounded(100.0, 0.0, 1e6)  # w_a [s^2/m]
     consistency_weight: float = bounded(25.0, 0.0, 1e6)    # w_c (C = 1 if not the previous ID)
+    # f: relative part of the consistency penalty, f * J of the previously selected (selection.py)
+    consistency_fraction: float = bounded(0.3, 0.0, 10.0)
     acceleration_discount: float = bounded(0.95, 0.0, 1.0)  # alpha
     # Samples at constant time intervals over the horizon. The paper does not give the count; 20
     # is Table I's 'Points' of the same 'Splines' row (the control-point count), a decision.
@@ -73,6 +75,12 @@ class GuidanceConfig:
     max_trajectories: int = bounded(8, 1, 64)          # distinct geometric trajectories kept
     max_search_paths: int = bounded(64, 1, 100000)     # DFS stops after this many start-goal paths
 
+    # Beyond the paper: the state-time obstacles are discs of R = r + r_obs + this [m]. Why: the
+    # MPCC keeps r + r_obs + its safety margin + up to 0.15 m of prediction uncertainty, so a
+    # guidance trajectory through a gap that is free only at R leads the MPCC into a gap it must
+    # not take (measured in random-16: braking to a standstill there, or plans that overlap).
+    clearance_margin_m: float = bounded(0.0, 0.0, 1.0)
+
     # Goal (Section IV 'Notes on Implementation')
     goal_lateral_step_m: float = bounded(0.1, 0.01, 10.0)  # projection search to a free goal
     horizon_reductions: int = bounded(2, 0, 20)        # retries with a shorter horizon
@@ -84,6 +92,9 @@ class GuidanceConfig:
     # Propagation (Section III 'Propagating Guidance Trajectories'); off for the ablation
     propagation: bool = True
     resample_min_time_s: float = bounded(0.05, 0.0, 10.0)  # a node this close to now is resampled
+    # Beyond the paper: a path with an unknown segment set takes the ID of a UVD-equivalent
+    # previous trajectory (core.GuidancePlanner._reidentify)
+    reidentify_by_topology: bool = True
 
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)

@@ -31,6 +31,7 @@ goal_count: 5                # [goals] goals in the row
 # Propagation of segment/trajectory IDs
 propagation: true            # false: no reintroduction, fresh IDs (ablation)
 resample_min_time_s: 0.05    # [s] a reintroduced node with t below this is resampled halfway
+reidentify_by_topology: true # a path with new segments takes the ID of a UVD-equivalent previous one (beyond the paper)
 
 smoothing:
   geometric_weight: 25.0     # J_geo (Table I)
@@ -45,6 +46,7 @@ selection:
   velocity_weight: 100.0     # w_V [s/m]
   acceleration_weight: 100.0 # w_a [s^2/m]
   consistency_weight: 25.0   # w_c
+  consistency_fraction: 0.3  # f [-]: a challenger must also be cheaper by f * J of the selected one (beyond the paper)
   acceleration_discount: 0.95  # alpha
   samples: 20                # [samples] at constant time intervals over the horizon
   goal_weight: 25.0          # [1/m] multi-goal: cost of a goal's lateral offset

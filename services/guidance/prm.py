@@ -220,10 +220,17 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
                 goal_costs_m: np.ndarray, start_velocity_mps: np.ndarray,
                 reintroduced: list[tuple[np.ndarray, int]], samples_xyt: np.ndarray,
                 comparator: TopologyComparator, lim: DynamicLimits, settings: PrmSettings,
-                new_segment_id) -> PrmGraph:
+                new_segment_id, selected_segment_ids: frozenset = frozenset()) -> PrmGraph:
     """Algorithm 1. `reintroduced` are the previous graph's nodes (x, y, t - elapsed) with their
     segment IDs (-1 for guards), processed before the new `samples_xyt`; `new_segment_id()` gives
-    an unused segment ID. Returns the graph (guards and connectors)."""
+    an unused segment ID. Returns the graph (guards and connectors).
+
+    `selected_segment_ids` (the previously selected trajectory's segments) win the ID transfer of
+    a replacement: when two equivalent connectors meet and one carries such an ID, the survivor
+    keeps that ID, whichever of the two is shorter. Why: a reintroduced node of the selected
+    trajectory that is resampled halfway (its time reached zero) is processed after the other
+    reintroduced connectors; as the paper's rule transfers the older node's ID, the selected
+    trajectory took another trajectory's ID while passing a pedestrian."""
     t_begin = time.perf_counter()
     graph = PrmGraph([PrmNode(np.asarray(start_xyt, float), GUARD),       # AddGuard(x_0)
                       PrmNode(np.asarray(goals_xyt[0], float), GUARD)],   # AddGuard(x_N)
@@ -303,10 +310,14 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
         if hit >= 0:
             distinct = False
             c = neighbours[hit]
+            old_id = graph.nodes[c].segment_id
             if node.length_m < graph.nodes[c].length_m:
-                node.segment_id = graph.nodes[c].segment_id         # transfer the ID, replace
+                if node.segment_id not in selected_segment_ids or old_id in selected_segment_ids:
+                    node.segment_id = old_id                        # transfer the ID, replace
                 graph.nodes[c] = node
                 equivalence.pop(c, None)                            # its path changed
+            elif node.segment_id in selected_segment_ids and old_id not in selected_segment_ids:
+                graph.nodes[c].segment_id = node.segment_id         # the survivor keeps it
         if distinct:
             if node.segment_id < 0:
                 node.segment_id = new_segment_id()

@@ -5,6 +5,15 @@
 with samples i at constant time intervals along the spline, C = 1 when the trajectory's ID is not
 the one selected in the previous iteration (a constant penalty, added once per trajectory).
 Multi-goal extension: + w_goal * (goal's lateral distance from the preferred goal [m]).
+
+Beyond the paper, the consistency penalty has a relative part: w_c C becomes
+(w_c + f J_prev) C, with J_prev the cost (without penalty) of the previously selected trajectory
+when it is still a candidate, so that another trajectory must be cheaper by the fraction f to
+take over ("it should significantly outperform it", Section III-E). Why: the cost of one way
+past the pedestrians varies between iterations by several hundred (its connectors are resampled
+and replaced, which moves its accelerations; in head-on-2 J_select is 400-3500 with w_c = 25),
+so a constant 25 let the selection flip between left and right (measured: up to 2 side switches
+per encounter with the goal row, 0 with f = 0.3).
 """
 from __future__ import annotations
 
@@ -21,9 +30,11 @@ def selection_costs(pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, v_ref_mps
     speed_err = np.sum(np.abs(np.linalg.norm(vel, axis=2) - v_ref_mps), axis=1)
     discount = cfg.acceleration_discount ** np.arange(pos.shape[1])
     accel = np.sum(discount[None] * np.linalg.norm(acc, axis=2), axis=1)
-    switch = (np.asarray(ids) != previous_id).astype(float)
+    ids = np.asarray(ids)
     cost = (cfg.length_weight * length + cfg.velocity_weight * speed_err
-            + cfg.acceleration_weight * accel + cfg.consistency_weight * switch)
+            + cfg.acceleration_weight * accel)
     if goal_costs_m is not None:
         cost = cost + cfg.goal_weight * np.asarray(goal_costs_m, float)
-    return cost
+    switch = ids != previous_id
+    previous_cost = cost[~switch].min() if np.any(~switch) else 0.0
+    return cost + switch * (cfg.consistency_weight + cfg.consistency_fraction * previous_cost)

@@ -63,11 +63,20 @@ def test_headon_finds_both_sides_in_one_iteration_often():
     assert found >= 4
 
 
-def simulate_encounter(propagation: bool, seed: int, steps: int = 100):
+class NoReintroduction(GuidancePlanner):
+    """Propagation of trajectory IDs without the previous graph: every segment is new each
+    iteration, so only the re-identification by topology can keep an ID."""
+
+    def _reintroduce(self, elapsed_s, horizon_s):
+        return []
+
+
+def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_class=GuidancePlanner,
+                       **overrides):
     """Kinematic follow: the robot moves to the selected trajectory's next sample each step.
     Returns (ID switches, side switches) counted while the pedestrians are ahead of the robot by
     more than the combined radius (until robot and pedestrians are abreast)."""
-    planner = GuidancePlanner(load_config(propagation=propagation, seed=seed), WorldConfig())
+    planner = planner_class(load_config(propagation=propagation, seed=seed, **overrides), WorldConfig())
     x, v = np.zeros(2), np.zeros(2)
     ids, sides = [], []
     for k in range(steps):
@@ -97,6 +106,26 @@ def test_propagation_keeps_the_selected_trajectory_through_headon():
     assert all(ids == 0 and sides == 0 for ids, sides in on)
     assert sum(s for _, s in off) > sum(s for _, s in on)
     assert sum(s for _, s in off) >= 3
+
+
+def test_propagation_with_goal_row_keeps_the_selected_trajectory():
+    """The goal row changes a trajectory's last connector (another goal) between iterations:
+    re-identification by topology and the relative consistency penalty keep the choice."""
+    on = [simulate_encounter(True, s, multi_goal=True) for s in range(4)]
+    print("goal row, propagation on (id switches, side switches):", on)
+    assert all(ids == 0 and sides == 0 for ids, sides in on)
+
+
+def test_reidentification_by_topology_keeps_ids_without_the_previous_graph():
+    with_reid = [simulate_encounter(True, s, planner_class=NoReintroduction) for s in range(3)]
+    without = [simulate_encounter(True, s, planner_class=NoReintroduction, reidentify_by_topology=False)
+               for s in range(3)]
+    print("fresh segments each iteration, re-identification on:", with_reid, "off:", without)
+    # with it, the ID changes only where the selection changes the way past (side), and rarely
+    assert all(ids == sides for ids, sides in with_reid)
+    assert sum(i for i, _ in with_reid) <= 8
+    # without it, nearly every iteration gives the same way past a new ID
+    assert all(ids - sides >= 20 for ids, sides in without)
 
 
 def test_predictions_resampled_by_their_stamp():

@@ -100,6 +100,14 @@ def test_selection_cost_terms_and_consistency():
     assert c[0] == pytest.approx(12.0)                    # w_L * length only
     c = selection_costs(straight, vel, acc, 2.0, np.array([7]), 3, cfg)
     assert c[0] == pytest.approx(12.0 + 25.0)             # + w_c when not the previous ID
+    # relative part: another trajectory must be cheaper than the previous one by f * its cost
+    base = selection_costs(np.repeat(straight, 2, 0), np.repeat(vel, 2, 0), np.repeat(acc, 2, 0), 2.0,
+                           np.array([7, 8]), -1, SelectionConfig(consistency_weight=0.0,
+                                                                 consistency_fraction=0.0))
+    assert base.tolist() == pytest.approx([12.0, 12.0])
+    c = selection_costs(np.repeat(straight, 2, 0), np.repeat(vel, 2, 0), np.repeat(acc, 2, 0), 2.0,
+                        np.array([7, 8]), 7, cfg)
+    assert c.tolist() == pytest.approx([12.0, 12.0 + 25.0 + cfg.consistency_fraction * 12.0])
     acc1 = np.zeros((1, 20, 2)); acc1[0, 2] = [1.0, 0.0]
     c = selection_costs(straight, vel * 0.5, acc1, 2.0, np.array([7]), 7, cfg)
     assert c[0] == pytest.approx(12.0 + 100 * 20 * 1.0 + 100 * 0.95 ** 2)
