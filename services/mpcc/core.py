@@ -4,7 +4,8 @@
 
 - LMPCC (no usable guidance): contouring + lag to the reference path (w_c = 0.01), velocity
   tracking to the path's preferred speed.
-- Guidance-MPCC (guidance given, not older than `guidance_max_age_s`): contouring to the selected
+- Guidance-MPCC (the last guidance with a selected trajectory, not older than
+  `guidance_max_age_s`; an empty guidance message does not replace it): contouring to the selected
   guidance trajectory (w_c = 0.5), velocity tracking to the guidance speed at t = now + k h; the
   solver is initialised from the guidance trajectory the first time it is used and whenever the
   selected guidance ID changes (otherwise from the shifted previous solution, which already lies
@@ -81,6 +82,7 @@ class Mpcc:
         self._warm_stamp: float | None = None
         self._last_plan: _LastPlan | None = None
         self._guidance_id: int | None = None
+        self._last_guidance: GuidanceTrajectories | None = None   # last one with a selection
         self._had_predictions = False
         self._last_predictions: PedestrianPredictions | None = None
         self._seq = 0
@@ -120,6 +122,14 @@ class Mpcc:
         # ---------------- method: guidance if usable
         method, g_path, g_speed, g_id = "lmpcc", None, None, -1
         g_age = -1.0
+        # an iteration that found no trajectory (count 0) does not end the guidance: the last
+        # selected trajectory is followed until it is older than guidance_max_age_s (the paper's
+        # rule). Why: in a crowd the planner finds none for one or two iterations while passing
+        # close to a pedestrian, and switching to the reference path there (measured in
+        # random-16) turned the robot back towards the pedestrians.
+        if guidance is not None and 0 <= guidance.selected < guidance.count:
+            self._last_guidance = guidance
+        guidance = self._last_guidance
         if guidance is not None:
             g_age = float(now_s - guidance.stamp_s)
             usable = (0 <= guidance.selected < guidance.count and g_age <= c.guidance_max_age_s

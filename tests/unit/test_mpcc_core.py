@@ -6,6 +6,7 @@ No timing asserts: the machine is shared, timings are noisy.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -164,6 +165,27 @@ def test_stale_guidance_falls_back_to_lmpcc(mpcc):
     res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(1.0), ROAD, g, 1.0)  # 1 s old > 0.3 s
     assert res.method == "lmpcc"
     assert res.extra["guidance_age_s"] == pytest.approx(1.0)
+
+
+def test_empty_guidance_keeps_the_last_selection_until_it_is_stale(mpcc):
+    """An iteration that found no trajectory (count 0) does not switch to LMPCC at once: the
+    last selected trajectory is followed until it is older than guidance_max_age_s."""
+    mpcc.reset()
+    g = guidance_around(1.0)(0.0)
+    empty = GuidanceTrajectories(stamp_s=0.0, dt_s=H, selected=-1, ids=np.zeros(0, np.int64),
+                                 costs=np.zeros(0), positions_m=np.zeros((0, 121, 2)),
+                                 velocities_mps=np.zeros((0, 121, 2)))
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(0.0), ROAD, g, 0.0)
+    assert res.method == "guidance"
+    max_age = mpcc.config.guidance_max_age_s
+    for t in (0.1, max_age - 0.05):
+        res = mpcc.step(RobotState(t, t, 0.0, 0.0, 1.0), empty_predictions(t), ROAD,
+                        replace(empty, stamp_s=t), t)
+        assert res.method == "guidance" and res.plan.guidance_id == 7
+        assert res.extra["guidance_age_s"] == pytest.approx(t)
+    t = max_age + 0.05
+    res = mpcc.step(RobotState(t, t, 0.0, 0.0, 1.0), empty_predictions(t), ROAD, replace(empty, stamp_s=t), t)
+    assert res.method == "lmpcc"
 
 
 def test_lost_predictions_cap_the_speed(mpcc):
