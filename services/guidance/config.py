@@ -79,14 +79,14 @@ class GuidanceConfig:
     # MPCC keeps r + r_obs + its safety margin + up to 0.15 m of prediction uncertainty, so a
     # guidance trajectory through a gap that is free only at R leads the MPCC into a gap it must
     # not take (measured in random-16: braking to a standstill there, or plans that overlap).
-    clearance_margin_m: float = bounded(0.0, 0.0, 1.0)
+    clearance_margin_m: float = bounded(0.1, 0.0, 1.0)
 
     # Goal (Section IV 'Notes on Implementation')
     goal_lateral_step_m: float = bounded(0.1, 0.01, 10.0)  # projection search to a free goal
     horizon_reductions: int = bounded(2, 0, 20)        # retries with a shorter horizon
     horizon_reduction_factor: float = bounded(0.6, 0.1, 0.95)
     adaptive_horizon: bool = True                        # start one level above the last one used
-    multi_goal: bool = False                            # goal row across the road (beyond the paper)
+    multi_goal: bool = True                             # goal row across the road (beyond the paper)
     goal_count: int = bounded(5, 1, 51)                 # goals in the row (multi_goal)
 
     # Propagation (Section III 'Propagating Guidance Trajectories'); off for the ablation

@@ -20,12 +20,14 @@ replace_length: state_time   # Length of a connector path: state_time (time scal
 max_trajectories: 8          # distinct guidance trajectories
 max_search_paths: 64         # start-goal paths the depth-first search visits at most
 
+clearance_margin_m: 0.1      # [m] discs of R = r + r_obs + this (beyond the paper): the MPCC keeps r + r_obs + 0.02 + up to 0.15 m of uncertainty
+
 # Goal
 goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-free goal
 horizon_reductions: 2        # retries with a shorter horizon when no goal or no path is found
 horizon_reduction_factor: 0.6  # [-] horizon multiplier per retry
 adaptive_horizon: true       # begin one reduction level above the previous iteration's (grows back)
-multi_goal: false            # goal row across the road (beyond the paper). Off: it lowers collisions (200 runs: random-8 1 -> 0, random-16 5 -> 2) but its trajectories change ID (and side) during a head-on encounter (README)
+multi_goal: true             # goal row across the road (beyond the paper; README.md in this folder): 200 runs random-16 5 -> 1 collision runs with the margin below
 goal_count: 5                # [goals] goals in the row
 
 # Propagation of segment/trajectory IDs

@@ -99,6 +99,9 @@ def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_c
 
 
 def test_propagation_keeps_the_selected_trajectory_through_headon():
+    """Defaults (goal row on): its trajectories change their last connector (another goal of
+    the row) between iterations; re-identification by topology and the relative consistency
+    penalty keep the choice."""
     on = [simulate_encounter(True, s) for s in range(4)]
     off = [simulate_encounter(False, s) for s in range(4)]
     print("propagation on  (id switches, side switches):", on)
@@ -108,11 +111,11 @@ def test_propagation_keeps_the_selected_trajectory_through_headon():
     assert sum(s for _, s in off) >= 3
 
 
-def test_propagation_with_goal_row_keeps_the_selected_trajectory():
-    """The goal row changes a trajectory's last connector (another goal) between iterations:
-    re-identification by topology and the relative consistency penalty keep the choice."""
-    on = [simulate_encounter(True, s, multi_goal=True) for s in range(4)]
-    print("goal row, propagation on (id switches, side switches):", on)
+def test_propagation_keeps_the_selected_trajectory_with_the_paper_settings():
+    """The paper's single goal and bare R = r + r_obs (the defaults add a goal row and a
+    clearance margin): the choice is kept through the encounter as well."""
+    on = [simulate_encounter(True, s, multi_goal=False, clearance_margin_m=0.0) for s in range(4)]
+    print("single goal, no margin, propagation on (id switches, side switches):", on)
     assert all(ids == 0 and sides == 0 for ids, sides in on)
 
 
@@ -211,7 +214,7 @@ def test_state_is_moved_to_now_by_its_velocity():
 
 
 @pytest.mark.parametrize("overrides", [{"sampling": "box"}, {"segment_check": "piecewise"},
-                                       {"multi_goal": True}])
+                                       {"multi_goal": False}, {"clearance_margin_m": 0.0}])
 def test_options_find_both_sides(overrides):
     planner = GuidancePlanner(load_config(**overrides), WorldConfig())
     for k in range(6):
@@ -221,7 +224,7 @@ def test_options_find_both_sides(overrides):
         if sides == {-1, 1}:
             break
     assert sides == {-1, 1}
-    if overrides.get("multi_goal"):
+    if planner.config.multi_goal:
         goals = res.debug["goals_xyt"]
         assert goals.shape[0] > 1 and np.allclose(goals[:, 2], 6.0)
         assert np.allclose(goals[0], [12.0, 0.0, 6.0])           # the preferred goal first
@@ -231,10 +234,13 @@ def test_goal_projected_sideways_and_horizon_reduced():
     # a pedestrian standing on the preferred goal (12, 0): the goal moves to the nearest free point
     pos = np.tile([12.0, 0.0], (1, 121, 1))
     pred = PedestrianPredictions(0.0, 0.05, 0.3, np.arange(1), pos, np.zeros((1, 2)), np.zeros((1, 121, 2, 2)))
-    res = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0,
-                                                             debug=True)
+    planner = GuidancePlanner(load_config(), WorldConfig())
+    res = planner.step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0, debug=True)
     g = res.debug["goals_xyt"][0]
-    assert g[0] == pytest.approx(12.0) and abs(g[1]) == pytest.approx(0.7, abs=1e-9)
+    # the first 0.1 m step at or beyond R = r + r_obs + clearance margin (0.725 m: 0.8 m)
+    first_free_m = np.ceil(planner.radius_m / 0.1 - 1e-9) * 0.1
+    assert planner.radius_m == pytest.approx(0.325 + 0.3 + planner.config.clearance_margin_m)
+    assert g[0] == pytest.approx(12.0) and abs(g[1]) == pytest.approx(first_free_m, abs=1e-9)
     # a wall of pedestrians across the whole road at x = 12 at t = 6: the horizon is reduced
     ys = np.linspace(-3.0, 3.0, 11)
     wall = np.repeat(np.column_stack([np.full(11, 12.0), ys])[:, None], 121, axis=1)
