@@ -93,7 +93,8 @@ class GuidanceConfig:
     propagation: bool = True
     resample_min_time_s: float = bounded(0.05, 0.0, 10.0)  # a node this close to now is resampled
     # Beyond the paper: a path with an unknown segment set takes the ID of a UVD-equivalent
-    # previous trajectory (core.GuidancePlanner._reidentify)
+    # previous trajectory (core.GuidancePlanner._reidentify), and the previously selected
+    # trajectory's segment IDs survive a replacement (prm.build_graph)
     reidentify_by_topology: bool = True
 
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)

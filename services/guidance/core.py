@@ -224,7 +224,8 @@ class GuidancePlanner:
                 start_accel_min_time_s=horizon / (cfg.smoothing.control_points - 1))
             graph = build_graph(obstacles, start, goals, goal_costs, v0, reintro, samples,
                                 self.comparator, self.limits, settings, self._new_segment_id,
-                                self._selected_segment_ids() if cfg.propagation else frozenset())
+                                self._selected_segment_ids()
+                                if cfg.propagation and cfg.reidentify_by_topology else frozenset())
             ms["prm"] += _lap(t)
             t = time.perf_counter()
             paths = search_paths(graph, self.comparator, obstacles, cfg.max_trajectories,

@@ -200,7 +200,7 @@ class Mpcc:
         extra["solver_status"] = out.status
         if not out.ok:
             self._warm = None
-            return self._finish(self._braking(x0, now_s, out.status, method, g_id), t0, extra)
+            return self._finish(self._braking(x0, now_s, out.status, method, g_id, peds), t0, extra)
         # ---------------- check: roll the inputs out through the model, test the clearance;
         # a refused plan gets up to `max_extra_iterations` more Gauss-Newton steps (the
         # linearisation error of one real-time iteration is what usually refuses it)
@@ -220,12 +220,12 @@ class Mpcc:
             extra["min_predicted_clearance_m"] = float(-np.max(viol))
         if status == "non-finite":
             self._warm = None
-            return self._finish(self._braking(x0, now_s, "non-finite", method, g_id), t0, extra)
+            return self._finish(self._braking(x0, now_s, "non-finite", method, g_id, peds), t0, extra)
         if status == "violates":
             # Infeasible plan: brake, unless braking violates the margin even more (a pedestrian
             # walking into the robot): then the plan that gets least close is the escape.
             seq = self._seq
-            brake = self._braking(x0, now_s, "infeasible", method, g_id)
+            brake = self._braking(x0, now_s, "infeasible", method, g_id, peds)
             b_viol = self._violation(brake.plan.states, peds, ped_r)
             self._warm = out.w.copy()   # the iterate is the best linearisation point for the next update
             self._warm_stamp = now_s
@@ -448,8 +448,40 @@ class Mpcc:
         inputs[:, 1] = np.clip(np.diff(psi) / h, -r.omega_max_radps, r.omega_max_radps)
         return self.layout.join(states, inputs)
 
-    def _braking(self, x0, now_s, reason, method, g_id) -> MpccResult:
-        """Brake along the last feasible plan: keep its curvature, decelerate at brake_accel."""
+    def _escape_heading(self, x0: np.ndarray, v0: float, peds) -> float | None:
+        """The heading [rad] that points away from the path of the pedestrian predicted to come
+        closest to where braking stops the robot, or None when none comes within
+        r + r_obs + `turn_in_place_range_m`.
+
+        The direction is from that pedestrian's closest predicted point to the stop position:
+        perpendicular to its path for one walking past (the side to leave by); for one walking
+        straight at the stop position, the perpendicular of its velocity nearer the heading."""
+        if peds is None or peds.shape[0] == 0:
+            return None
+        r = self.robot
+        d_stop = v0 * v0 / (2.0 * -r.brake_accel_mps2)
+        p_stop = x0[:2] + d_stop * np.array([math.cos(x0[2]), math.sin(x0[2])])
+        rel = p_stop[None, None, :] - peds                               # (n, N+1, 2)
+        dist = np.linalg.norm(rel, axis=2)
+        j, k = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        if dist[j, k] > r.radius_m + self.world.pedestrian_radius_m + self.config.turn_in_place_range_m:
+            return None
+        away = rel[j, k]
+        if np.linalg.norm(away) < 1e-3:
+            vel = peds[j, min(k + 1, peds.shape[1] - 1)] - peds[j, max(k - 1, 0)]
+            away = np.array([-vel[1], vel[0]])
+            if np.dot(away, [math.cos(x0[2]), math.sin(x0[2])]) < 0:
+                away = -away
+        return math.atan2(away[1], away[0])
+
+    def _braking(self, x0, now_s, reason, method, g_id, peds=None) -> MpccResult:
+        """Brake along the last feasible plan: keep its curvature, decelerate at brake_accel.
+
+        Once at rest, turn in place towards `_escape_heading` when a pedestrian is predicted to
+        come close: a disc turning in place covers no new ground, and a unicycle that already
+        faces away can leave a pedestrian's path as soon as a plan allows it. Why: robots braked
+        to a standstill facing a pedestrian who walks on (link cut in head-on-2, random-16 seed
+        155) had to turn first (1 rad/s) when the pedestrian was already close."""
         N, h, r = self.N, self.h, self.robot
         status = f"braking:{reason}"
         if x0 is None or not np.all(np.isfinite(x0)):
@@ -466,16 +498,22 @@ class Mpcc:
         last = self._last_plan
         inputs = np.zeros((N, 2))
         v = v0
+        psi = float(x0[2])
+        escape = self._escape_heading(x0, v0, peds) if self.config.turn_in_place_range_m > 0 else None
         for k in range(N):
             a = max(r.brake_accel_mps2, -v / h)
             omega = 0.0
-            if last is not None:
+            if escape is not None and v <= 1e-9:
+                err = math.remainder(escape - psi, 2.0 * math.pi)
+                omega = float(np.clip(err / h, -r.omega_max_radps, r.omega_max_radps))
+            elif last is not None:
                 j = int(round((now_s + k * h - last.stamp_s) / h))
                 if 0 <= j < last.inputs.shape[0]:
                     vj = max(float(last.states[j, 3]), 0.1)
                     kappa = float(last.inputs[j, 1]) / vj
                     omega = float(np.clip(kappa * v, -r.omega_max_radps, r.omega_max_radps))
             inputs[k] = [a, omega]
+            psi += omega * h
             v = max(v + a * h, 0.0)
         x_start = np.array([x0[0], x0[1], x0[2], v0, x0[4]])
         states = self._roll(x_start, inputs)

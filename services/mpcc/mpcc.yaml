@@ -36,5 +36,6 @@ safety_margin_m: 0.02        # added to r + r_obs in the collision constraints (
 uncertainty_sigmas: 1.0      # the constraints also keep this many std devs of each predicted position (Kalman covariance) [-]
 uncertainty_margin_max_m: 0.15  # cap of that margin (the far end of the horizon is re-planned anyway) [m]
 collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]
+turn_in_place_range_m: 0.5   # braking, once at rest: turn in place away from a pedestrian predicted within r + r_obs + this of the robot [m]; 0: never
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]
 init_from_guidance: true     # initialise the solver from the guidance trajectory when its selected ID changes

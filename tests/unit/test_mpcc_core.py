@@ -16,6 +16,7 @@ from common.messages import GuidanceTrajectories, PedestrianPredictions, Referen
 from services.mpcc.config import load_config
 from services.mpcc.core import Mpcc
 from services.mpcc.model import rk4_step
+from services.mpcc.solver import SolveOutcome
 
 H = 0.05
 ROAD = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0, waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
@@ -302,6 +303,40 @@ def test_unexpected_error_brakes_instead_of_raising(mpcc, monkeypatch):
     assert_command_sane(res.command)
     assert res.status == "braking:internal-error"
     assert "solver exploded" in res.extra["error"]
+
+
+def walking_predictions(p0_m, v_mps, t_s: float, steps: int = 60) -> PedestrianPredictions:
+    """One pedestrian at p0 + v t, predicted at constant velocity from t_s."""
+    k = np.arange(steps + 1) * H
+    p0, v = np.asarray(p0_m, float), np.asarray(v_mps, float)
+    pos = (p0 + v * t_s)[None, None, :] + v[None, None, :] * k[None, :, None]
+    return PedestrianPredictions(stamp_s=t_s, dt_s=H, radius_m=0.3, ids=np.arange(1), positions_m=pos,
+                                 velocities_mps=v[None], covariances_m2=np.zeros((1, steps + 1, 2, 2)))
+
+
+@pytest.mark.parametrize("side", [+1.0, -1.0])
+def test_braking_at_rest_turns_away_from_an_approaching_pedestrian(mpcc, monkeypatch, side):
+    """A failed solve at rest, a pedestrian walking at the robot 0.2 m to one side of it: the
+    braking plan stays where the robot is and turns it in place to face away from the
+    pedestrian's path (the other side), at the turn-rate limit."""
+    mpcc.reset()
+    monkeypatch.setattr(mpcc.solver, "solve", lambda w0, p, lbw, ubw: SolveOutcome(w0, False, "qp-status-2", 1, 0.0))
+    pred = walking_predictions([2.0, side * 0.2], [-1.5, 0.0], 0.0)
+    res = mpcc.step(RobotState(0.0, 0.0, 0.0, 0.0, 0.0), pred, ROAD, None, 0.0)
+    assert res.status == "braking:qp-status-2"
+    assert_command_sane(res.command)
+    assert res.command.v_mps == 0.0
+    assert res.command.omega_radps == pytest.approx(-side * mpcc.robot.omega_max_radps)
+    states = res.plan.states
+    assert np.allclose(states[:, :2], 0.0, atol=1e-9)              # no new ground covered
+    # faces away from the pedestrian's path and holds (perpendicular to it up to the 0.075 m
+    # spacing of the predicted points: the closest one is not exactly abreast)
+    assert states[-1, 2] == pytest.approx(-side * math.pi / 2, abs=0.15)
+    assert states[-1, 2] == pytest.approx(states[-5, 2])
+    # nobody near: braking at rest does not turn
+    far = walking_predictions([2.0, side * 3.0], [-1.5, 0.0], 0.0)
+    res = mpcc.step(RobotState(0.05, 0.0, 0.0, 0.0, 0.0), far, ROAD, None, 0.05)
+    assert res.command.omega_radps == 0.0 and np.allclose(res.plan.states[:, 2], 0.0)
 
 
 def test_prediction_uncertainty_widens_the_berth(mpcc):
