@@ -314,14 +314,15 @@ class GuidancePlanner:
                     obstacles: StateTimeObstacles) -> list:
         """Beyond the paper: a path whose segment set maps to no previous trajectory takes the ID
         of a previous trajectory it is UVD-equivalent to (not taken by another path), the
-        previously selected one first; equivalence is taken against the pedestrians' bodies. Both are compared over their common time span, the
-        previous one shifted by the elapsed time (t - elapsed) and clipped at t = 0.
+        previously selected one first. Equivalence is taken against the pedestrians' bodies,
+        over the common time span, the previous path shifted by the elapsed time (t - elapsed)
+        and clipped at t = 0.
 
         Why: segment IDs alone lose a trajectory whenever one of its connectors is dropped or a
         goal of the row changes (the connector to the goal is then another one), which happens
         most while passing close to a pedestrian, and exactly then a new ID costs the selected
         trajectory its consistency bonus. Measured in the head-on encounter with the goal row:
-        2-3 ID switches of the selected trajectory per encounter without this, 0 with it."""
+        0-2 ID switches of the selected trajectory per encounter without this, 0 with it."""
         missing = [i for i, k in enumerate(known) if k is None]
         if not self._previous_paths or (not missing and self._previous_selected_id in known):
             return known
@@ -340,6 +341,7 @@ class GuidancePlanner:
             if prev[-1, 2] <= self.config.dt_s:
                 continue
             shifted.append((tid, prev))
+
         def same(cur: np.ndarray, prev: np.ndarray) -> bool:
             t_end = min(cur[-1, 2], prev[-1, 2])
             return self.comparator.equivalent(_clip_path(cur, t_end), _clip_path(prev, t_end), bodies)
