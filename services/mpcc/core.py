@@ -479,9 +479,9 @@ class Mpcc:
 
         Once at rest, turn in place towards `_escape_heading` when a pedestrian is predicted to
         come close: a disc turning in place covers no new ground, and a unicycle that already
-        faces away can leave a pedestrian's path as soon as a plan allows it. Why: robots braked
-        to a standstill facing a pedestrian who walks on (link cut in head-on-2, random-16 seed
-        155) had to turn first (1 rad/s) when the pedestrian was already close."""
+        faces away can leave a pedestrian's path as soon as a plan allows it. Why: a robot braked
+        to a standstill beside a pedestrian's path (the 3 s link cut in head-on-2) had to turn
+        first (1 rad/s) when the pedestrian was already close (docs/faults.md, fault 4)."""
         N, h, r = self.N, self.h, self.robot
         status = f"braking:{reason}"
         if x0 is None or not np.all(np.isfinite(x0)):
