@@ -326,10 +326,6 @@ class GuidancePlanner:
         missing = [i for i, k in enumerate(known) if k is None]
         if not self._previous_paths or (not missing and self._previous_selected_id in known):
             return known
-        # the same way past the pedestrians when no pedestrian's body (r_obs, without the robot's
-        # radius) lies between the two: paths that both graze an inflated disc otherwise read as
-        # distinct where a chord between them cuts the disc's rim
-        bodies = StateTimeObstacles(obstacles.positions_m, obstacles.dt_s, self.world.pedestrian_radius_m)
         taken = {k for k in known if k is not None}
         previous = sorted(self._previous_paths, key=lambda p: p[0] != self._previous_selected_id)
         shifted = []
@@ -341,6 +337,12 @@ class GuidancePlanner:
             if prev[-1, 2] <= self.config.dt_s:
                 continue
             shifted.append((tid, prev))
+        if not shifted:
+            return known
+        # the same way past the pedestrians when no pedestrian's body (r_obs, without the robot's
+        # radius) lies between the two: paths that both graze an inflated disc otherwise read as
+        # distinct where a chord between them cuts the disc's rim
+        bodies = StateTimeObstacles(obstacles.positions_m, obstacles.dt_s, self.world.pedestrian_radius_m)
 
         def same(cur: np.ndarray, prev: np.ndarray) -> bool:
             t_end = min(cur[-1, 2], prev[-1, 2])

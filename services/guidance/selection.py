@@ -10,10 +10,11 @@ Beyond the paper, the consistency penalty has a relative part: w_c C becomes
 (w_c + f J_prev) C, with J_prev the cost (without penalty) of the previously selected trajectory
 when it is still a candidate, so that another trajectory must be cheaper by the fraction f to
 take over ("it should significantly outperform it", Section III-E). Why: the cost of one way
-past the pedestrians varies between iterations by several hundred (its connectors are resampled
-and replaced, which moves its accelerations; in head-on-2 J_select is 400-3500 with w_c = 25),
-so a constant 25 let the selection flip between left and right (measured: up to 2 side switches
-per encounter with the goal row, 0 with f = 0.3).
+past the pedestrians jumps between iterations (its connectors are resampled and replaced, which
+moves its accelerations). Measured in the head-on encounter: the selected J_select is 87-4413
+(median 357), and the same trajectory's J_select changes by up to 1776 from one iteration to the
+next (p95 565) against w_c = 25, so a constant 25 let the selection flip between left and right
+(up to 2 side switches per encounter with the goal row, 0 with f = 0.3).
 """
 from __future__ import annotations
 

@@ -111,9 +111,10 @@ def test_propagation_keeps_the_selected_trajectory_through_headon():
     assert sum(s for _, s in off) >= 3
 
 
-def test_propagation_keeps_the_selected_trajectory_with_the_paper_settings():
+def test_propagation_keeps_the_selected_trajectory_with_one_goal_and_no_margin():
     """The paper's single goal and bare R = r + r_obs (the defaults add a goal row and a
-    clearance margin): the choice is kept through the encounter as well."""
+    clearance margin), re-identification and the relative consistency penalty as configured:
+    the choice is kept through the encounter as well."""
     on = [simulate_encounter(True, s, multi_goal=False, clearance_margin_m=0.0) for s in range(4)]
     print("single goal, no margin, propagation on (id switches, side switches):", on)
     assert all(ids == 0 and sides == 0 for ids, sides in on)
