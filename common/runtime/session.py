@@ -48,6 +48,11 @@ class SessionOptions:
 
     `lease_ms` is the liveliness lease this session announces: a frozen process is declared gone
     by the others after it (Zenoh's default is 10 s, too slow to notice a stuck service).
+    `handshake_timeout_ms` bounds one attempt to open or accept a link
+    (transport/unicast/open_timeout and accept_timeout): an attempt begun while the other side
+    was frozen or its link down holds that connector until it times out, Zenoh's default of
+    10 s; on a LAN a handshake takes milliseconds, so a stuck one is abandoned after 2 s and
+    retried.
     """
 
     mode: str | None = None       # None: the config file's mode, else peer
@@ -55,6 +60,7 @@ class SessionOptions:
     listen: tuple[str, ...] = ()
     config_file: str | None = None
     lease_ms: int = 1000
+    handshake_timeout_ms: int = 2000
     multicast: bool = False
     extra: dict = field(default_factory=dict)   # further "path/in/config": value pairs
 
@@ -111,6 +117,8 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
         # nothing explicitly so only the endpoints we name are used
         cfg.insert_json5("listen/endpoints", "[]")
     cfg.insert_json5("transport/link/tx/lease", json.dumps(int(opts.lease_ms)))
+    for path in ("transport/unicast/open_timeout", "transport/unicast/accept_timeout"):
+        cfg.insert_json5(path, json.dumps(int(opts.handshake_timeout_ms)))
     for path, value in opts.extra.items():
         cfg.insert_json5(path, json.dumps(value))
     return cfg

@@ -259,8 +259,28 @@ class SplitRun:
                 raise AssertionError(f"mission process exited while waiting for {message}")
             if time.monotonic() > deadline:
                 raise AssertionError(f"timed out after {timeout_s} s waiting for {message}; "
-                                     f"logs in {self.log_dir}")
+                                     f"{self.account()}")
             time.sleep(0.02)
+
+    def account(self, tail_lines: int = 8) -> str:
+        """What a failed wait needs, since CI keeps no log directory: the summary, the last
+        liveliness changes and guidance messages, each service's last diagnostics and the tail of
+        each service's log."""
+        now = time.time()
+        lines = [self.summary(), f"now={now:.3f}"]
+        for kind, count in (("alive", 8), ("guid", 3), ("plan", 3)):
+            for rec in self.log[kind][-count:]:
+                lines.append(f"{kind}: {json.dumps(rec)[:300]}")
+        last_diag = {}
+        for rec in self.log["diag"]:
+            last_diag[rec.get("svc")] = rec
+        for svc, rec in last_diag.items():
+            lines.append(f"diag {svc}: {json.dumps(rec)[:600]}")
+        for path in sorted(self.log_dir.glob("*.log")):
+            text = path.read_text(errors="replace").splitlines()[-tail_lines:]
+            lines.append(f"--- {path.name} (last {len(text)} lines)")
+            lines.extend(text)
+        return "\n".join(lines)
 
     def last_state(self) -> dict | None:
         states = self.log["state"]

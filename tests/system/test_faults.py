@@ -95,11 +95,11 @@ def test_guidance_killed_mpcc_falls_back_to_lmpcc_and_guidance_restarts(split_ru
     age_limit_s = _mpcc_config(run).guidance_max_age_s
     _reach(run, X_APPROACH_M)
     pids = {n: p.pid for n, p in run.procs.items()}
-    last_guid = run.log["guid"][-1]["t"]
     t_kill = run.kill("guidance")
 
     lmpcc = run.wait(lambda: run.first("plan", t_kill, lambda p: p["m"] == "lmpcc"), 5.0,
                      "an LMPCC plan")
+    last_guid = max(g["t"] for g in run.log["guid"] if g["t"] <= t_kill)   # as in the SIGSTOP test
     gone = _gone(run, "guidance", t_kill)
     detect_s = lmpcc["t"] - t_kill
     # every plan from then on is LMPCC on the reference path, until guidance is back
@@ -251,11 +251,13 @@ def test_guidance_frozen_is_handled_like_a_dead_one(split_run):
     run.start(UP_TIMEOUT_S)
     age_limit_s = _mpcc_config(run).guidance_max_age_s
     s_stop = _reach(run, X_APPROACH_M)
-    last_guid = run.log["guid"][-1]["t"]
     t_stop = run.signal("guidance", signal.SIGSTOP)
 
     lmpcc = run.wait(lambda: run.first("plan", t_stop, lambda p: p["m"] == "lmpcc"), 5.0,
                      "an LMPCC plan")
+    # the last trajectories published before the stop, read only now: one published just before
+    # it may still have been on its way when the signal was sent
+    last_guid = max(g["t"] for g in run.log["guid"] if g["t"] <= t_stop)
     gone = _gone(run, "guidance", t_stop)      # only after its lease: it cannot say it is gone
     t_cont = run.signal("guidance", signal.SIGCONT)
     back = run.wait(lambda: run.first("plan", t_cont, lambda p: p["m"] == "guidance"), 10.0,
