@@ -28,7 +28,8 @@ class RobotBridgeConfig:
     # delayed or replayed commands when the sender's clock agrees with ours (same host, NTP)
     check_stamps: bool = True
     stamp_tolerance_s: float = bounded(0.1, 0.0, 10.0)
-    # statuses of commands allowed the emergency deceleration (RobotConfig.brake_accel_mps2)
+    # statuses of commands allowed the emergency deceleration (RobotConfig.brake_accel_mps2);
+    # a status "KIND:reason" (the MPCC's "braking:infeasible") counts by its KIND
     braking_statuses: tuple[str, ...] = ("braking", "emergency")
     # the robot's start (EXPERIMENTS.md: (0, 0), heading 0, at rest)
     start_x_m: float = 0.0

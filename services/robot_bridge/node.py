@@ -132,7 +132,7 @@ class RobotBridgeNode(Node):
         if active is not None:
             self.braking = False
             self.driver.send(active.accel_mps2, active.omega_radps, active.v_mps,
-                             emergency=active.status in cfg.braking_statuses)
+                             emergency=active.status.split(":", 1)[0] in cfg.braking_statuses)
         else:
             if not self.braking:
                 self.watchdog_activations += 1

@@ -162,6 +162,10 @@ def test_clipping_reported_in_state():
     assert (s.applied_accel_mps2, s.applied_omega_radps) == (2.0, 1.0)
     rig.send(accel_mps2=-5.0, status="braking")       # a braking command may use -3
     assert rig.tick().applied_accel_mps2 == -3.0
+    rig.send(accel_mps2=-5.0, status="braking:infeasible")   # the MPCC's, with its reason
+    assert rig.tick().applied_accel_mps2 == -3.0
+    rig.send(accel_mps2=-5.0, status="brakingx")      # only the kind before ":" counts
+    assert rig.tick().applied_accel_mps2 == -2.0
     rig.send(accel_mps2=-5.0, status="ok")
     assert rig.tick().applied_accel_mps2 == -2.0
 
