@@ -164,8 +164,8 @@ class VelocityCommand:
     """A command for the robot: the first step of the MPCC plan.
 
     A second-order (simulated) robot applies `accel_mps2` and `omega_radps`; a velocity-controlled
-    driver tracks `v_mps` and `omega_radps`. `status` says where it came from ('ok', 'braking',
-    'fallback-reference', ...), `valid_for_s` how long the sender stands behind it.
+    driver tracks `v_mps` and `omega_radps`. `status` says where it came from ('ok', 'escape',
+    'braking:REASON' such as 'braking:infeasible', ...), `valid_for_s` how long the sender stands behind it.
     """
 
     stamp_s: float

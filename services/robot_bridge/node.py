@@ -9,7 +9,8 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
 3. the newest accepted command, received at t_rx, drives the robot while
    t <= t_rx + min(cmd_timeout_s, valid_for_s) (and its stamp has not expired); its (a, omega) is
    clipped by the driver (a in [-2, 2] m/s^2, or down to brake_accel_mps2 for a command whose
-   status is in `braking_statuses`; omega in [-1, 1] rad/s);
+   status, or its part before ":" as in the MPCC's "braking:infeasible", is in
+   `braking_statuses`; omega in [-1, 1] rad/s);
 4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2), omega = 0 until v = 0, then
    holds (a = 0, omega = 0). From speed v the robot is at rest within
    cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one tick period;
