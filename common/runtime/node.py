@@ -59,10 +59,18 @@ class TickContext(Protocol):
 
 
 class Node(ABC):
-    """A service: plain object, one tick at `rate_hz`, no transport inside."""
+    """A service: plain object, one tick at `rate_hz`, no transport inside.
+
+    `tick_on` names an input whose arrivals start a tick (None: the fixed schedule only). The
+    Zenoh runner then ticks right after each arrival, at most one tick per 0.9 period, and on
+    the schedule when none comes (details in common/runtime/zenoh_runner.py). The MPCC on
+    predictions and the predictor on detections, at equal rates, then wait for no tick phase. The lockstep
+    simulation ignores it (its services tick in pipeline order in each step anyway).
+    """
 
     name: str = "node"
     rate_hz: float = 10.0
+    tick_on: str | None = None
     inputs: tuple[Input, ...] = ()
     outputs: tuple[Output, ...] = ()
 

@@ -16,6 +16,19 @@ input and logged once per distinct reason; the service keeps its rate.
 Scheduling: tick k is due at start + k / rate_hz. A tick whose compute time exceeds the period
 is an overrun; the slots it made the loop miss are skipped (not run back to back), so the rate
 stays the configured one and the schedule does not drift.
+
+A node with `tick_on` (an input's name) ticks instead right after each arrival on that input,
+no sooner than `TRIGGER_MIN_INTERVAL` periods after its previous tick (an arrival before that is
+served then: a flood cannot raise the rate beyond 1/0.9 of the configured one). Without
+arrivals it ticks on the schedule, `TRIGGER_GRACE` periods late while its trigger was live in
+the last two periods (so that an arrival that is a little late still starts the tick), one
+period after the previous tick otherwise. A trigger that arrives more often than the node's
+rate (smoothed interval under `TRIGGER_FASTER` periods: a 10 Hz planner on 20 Hz predictions)
+starts the first tick after the minimum interval and earlier arrivals are left to it; the
+schedule then waits `TRIGGER_FASTER_GRACE` periods, so the rate drops by at most 10 % and the
+ticks walk onto the arrivals (locked when the rates are multiples). Why: at equal rates, a fixed
+schedule makes a message wait for the next tick, half a period on average and up to a whole
+one, at every stage of the detection -> predictions -> command chain.
 """
 from __future__ import annotations
 
@@ -44,9 +57,12 @@ class _Pending:
     """Arrivals of one input not yet decoded: filled by the Zenoh callback thread, emptied by the
     service loop. Bounded: under a flood the oldest arrivals are dropped (and counted)."""
 
-    def __init__(self, limit: int):
+    def __init__(self, limit: int, arrival: threading.Event | None = None):
         self.items: deque = deque(maxlen=limit)
         self.arrived = 0
+        self.arrival = arrival              # set on every arrival (the tick_on input's)
+        self.last_arrival_mono = -math.inf
+        self.interval_ema_s = math.inf      # smoothed time between arrivals (tick_on input)
         self._lock = threading.Lock()
 
     def callback(self, sample: zenoh.Sample) -> None:
@@ -55,6 +71,14 @@ class _Pending:
         with self._lock:
             self.items.append(item)
             self.arrived += 1
+        if self.arrival is not None:
+            now = time.monotonic()
+            gap = now - self.last_arrival_mono
+            if math.isfinite(gap):
+                ema = self.interval_ema_s
+                self.interval_ema_s = gap if not math.isfinite(ema) else 0.8 * ema + 0.2 * gap
+            self.last_arrival_mono = now
+            self.arrival.set()
 
     def take(self) -> list:
         with self._lock:
@@ -107,6 +131,12 @@ def _plain(value: Any, depth: int = 0) -> Any:
     return str(value)[:200]
 
 
+TRIGGER_MIN_INTERVAL = 0.9    # periods between two ticks of a tick_on node, at least
+TRIGGER_GRACE = 1.25          # periods after a tick that the schedule waits for a live trigger
+TRIGGER_FASTER = 0.8          # a trigger arriving more often than every 0.8 period is "faster"
+TRIGGER_FASTER_GRACE = 1.1    # periods the schedule waits for a faster trigger's next arrival
+
+
 class ZenohRunner:
     """Runs `node` on an open `session` under `namespace`.
 
@@ -131,8 +161,14 @@ class ZenohRunner:
         self.parent_pid = parent_pid
         self.inputs: dict[str, InputState] = {s.name: InputState(s) for s in node.inputs}
         self._outputs = {s.name: s for s in node.outputs}
+        self.tick_on = getattr(node, "tick_on", None)
+        if self.tick_on is not None and self.tick_on not in self.inputs:
+            raise ValueError(f"tick_on {self.tick_on!r} is not an input of {self.name} "
+                             f"({', '.join(self.inputs)})")
+        self._arrival = threading.Event() if self.tick_on is not None else None
         self._pending: dict[str, _Pending] = {
-            s.name: _Pending(latest_pending if s.mode == LATEST else s.queue_size)
+            s.name: _Pending(latest_pending if s.mode == LATEST else s.queue_size,
+                             self._arrival if s.name == self.tick_on else None)
             for s in node.inputs}
         self._logged: dict[str, set] = {s.name: set() for s in node.inputs}
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -141,6 +177,7 @@ class ZenohRunner:
         self._diag_pub = None
         self.stop_event = threading.Event()
         self.ticks = 0
+        self.triggered_ticks = 0      # ticks started by an arrival on tick_on
         self.overruns = 0
         self.tick_errors = 0
         self._tick_errors_logged: set = set()
@@ -197,6 +234,8 @@ class ZenohRunner:
         """One tick; returns its compute time in seconds (input decoding included)."""
         t0 = time.perf_counter()
         ctx.now_s = time.time()
+        if self._arrival is not None:
+            self._arrival.clear()   # before taking: a later arrival starts the next tick
         self._take_inputs()
         try:
             self.node.tick(ctx)
@@ -229,6 +268,8 @@ class ZenohRunner:
         except Exception as exc:
             extra = {"diagnostics_error": f"{type(exc).__name__}: {exc}"[:200]}
         extra["tick_errors"] = self.tick_errors
+        if self.tick_on is not None:
+            extra["ticks_triggered"] = self.triggered_ticks
         return m.ServiceDiagnostics(
             stamp_s=now_s, service=self.name, host=self._host, pid=os.getpid(),
             target_hz=self.rate_hz, rate_hz=len(self._window) / window_s if window_s > 0 else 0.0,
@@ -244,6 +285,7 @@ class ZenohRunner:
         slot = 0
         window_start = start
         while not self.stop_event.is_set():
+            tick_start = time.monotonic()
             compute_s = self._tick(ctx)
             self.ticks += 1
             self._window.record(compute_s)
@@ -259,10 +301,36 @@ class ZenohRunner:
                 if self.parent_pid is not None and os.getppid() != self.parent_pid:
                     log.warning("%s: parent %d is gone, stopping", self.name, self.parent_pid)
                     self.stop()
-            self.stop_event.wait(max(0.0, start + slot * period_s - time.monotonic()))
+            if self._arrival is None:
+                self.stop_event.wait(max(0.0, start + slot * period_s - time.monotonic()))
+            elif compute_s > period_s:
+                # an overrun waits for the next slot of its own grid, as on the schedule: a
+                # trigger that is always pending must not make it run back to back
+                missed = math.ceil((time.monotonic() - tick_start) / period_s)
+                self.stop_event.wait(max(0.0, tick_start + missed * period_s - time.monotonic()))
+            elif self._wait_for_trigger(tick_start, period_s):
+                self.triggered_ticks += 1
+
+    def _wait_for_trigger(self, tick_start: float, period_s: float) -> bool:
+        """Wait for the next tick of a tick_on node (see the module doc); True if an arrival
+        started it, False if the schedule did (or a stop)."""
+        pending = self._pending[self.tick_on]
+        live = tick_start - pending.last_arrival_mono <= 2.0 * period_s
+        faster = live and pending.interval_ema_s < TRIGGER_FASTER * period_s
+        if faster:
+            scheduled = tick_start + period_s * TRIGGER_FASTER_GRACE
+        else:
+            scheduled = tick_start + period_s * (TRIGGER_GRACE if live else 1.0)
+        self.stop_event.wait(max(0.0, tick_start + TRIGGER_MIN_INTERVAL * period_s - time.monotonic()))
+        if faster and not self.stop_event.is_set():
+            self._arrival.clear()   # a faster trigger: tick on the first arrival from now on
+        triggered = self._arrival.wait(max(0.0, scheduled - time.monotonic()))
+        return triggered and not self.stop_event.is_set()
 
     def stop(self) -> None:
         self.stop_event.set()
+        if self._arrival is not None:
+            self._arrival.set()     # wakes a loop waiting for its trigger
 
 
 def _open_retrying(opts: SessionOptions, stop: threading.Event,

@@ -58,6 +58,8 @@ class MpccConfig:
     horizon_steps: int = bounded(40, 2, 400)            # N_MPCC
     dt_s: float = bounded(0.05, 0.005, 1.0)             # h
     rate_hz: float = bounded(20.0, 0.1, 1000.0)         # node update rate
+    # a tick starts as new predictions arrive (the runner's tick_on), or only on the schedule
+    tick_on: str = choice("predictions", ("predictions", "schedule"))
     max_pedestrians: int = bounded(16, 0, 64)           # nearest by predicted distance; the rest dropped
     collision: str = choice("linearised", COLLISION_MODES)  # paper's half-space, or ||p - o|| >= r + r_obs
     solver: str = choice("sqp", SOLVERS)                 # sqp: Gauss-Newton steps (hpipm) until the step is small

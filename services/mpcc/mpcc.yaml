@@ -2,6 +2,7 @@
 horizon_steps: 40            # N_MPCC [steps]
 dt_s: 0.05                   # h [s]
 rate_hz: 20.0                # node update rate [Hz]
+tick_on: predictions         # tick as predictions arrive (at most 1.11 x rate_hz), or: schedule
 max_pedestrians: 16          # nearest pedestrians by predicted distance; unused slots are dummies
 collision: linearised        # linearised (paper, A^T p <= b) | nonconvex (||p - o|| >= r + r_obs, LMPCC baseline of [Brito 2019])
 solver: sqp                  # sqp (Gauss-Newton SQP, hpipm; measured best, see README) | rti (one Gauss-Newton step per update) | ipopt (reference)

@@ -40,6 +40,7 @@ class MpccNode(Node):
         self.config = config
         self.world = world
         self.rate_hz = config.rate_hz
+        self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.core = Mpcc(config, world)
         self._default_path = ReferencePath(stamp_s=0.0, road_width_m=world.road_width_m,
                                            v_ref_mps=world.v_ref_mps,

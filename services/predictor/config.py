@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.config import bounded, load_layered
+from common.config import bounded, choice, load_layered
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("config.yaml")
 
@@ -19,6 +19,8 @@ class PredictorConfig:
     """
 
     rate_hz: float = bounded(20.0, 0.1, 1000.0)             # peds/predictions publication
+    # a tick starts as detections arrive (the runner's tick_on), or only on the schedule
+    tick_on: str = choice("detections", ("detections", "schedule"))
     # predictions are published only while the detector feed is live: at least one detections
     # message processed, the newest received less than this long ago. A dead detector must not
     # read as "no pedestrians": without predictions the planners see them age and treat the

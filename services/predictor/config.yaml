@@ -1,5 +1,6 @@
 # Pedestrian predictor (services/predictor): constant-velocity Kalman tracks. Units in the names.
 rate_hz: 20                    # peds/predictions publication [Hz]
+tick_on: detections            # tick as detections arrive (at most 1.11 x rate_hz), or: schedule
 detections_timeout_s: 0.5      # publish only while the newest detections arrived less than this ago (and at least one did) [s]
 horizon_steps: 120             # prediction steps (N_PRM, Table I) ...
 dt_s: 0.05                     # ... of this length [s]: 6 s; step 0 is now

@@ -32,6 +32,7 @@ class PredictorNode(Node):
     def __init__(self, config: PredictorConfig, world: WorldConfig):
         self.config = config
         self.rate_hz = config.rate_hz
+        self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.core = Predictor(config, radius_m=world.pedestrian_radius_m)
         self.messages = 0
         self.feed_live = False

@@ -6,6 +6,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from common import codec, keys
 from common import messages as m
@@ -111,3 +112,107 @@ def test_schedule_does_not_drift():
         assert 0.9 * 50 <= rate <= 1.05 * 50, rate
     finally:
         run.close()
+
+
+class TriggeredCounter(CounterNode):
+    """A CounterNode that ticks on its detections and records, per tick, its start time and the
+    stamp of the newest detections it saw."""
+
+    tick_on = "detections"
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.seen: list[tuple[float, float]] = []
+
+    def tick(self, ctx) -> None:
+        super().tick(ctx)
+        det = ctx.latest("detections")
+        if det is not None:
+            self.seen.append((ctx.now_s, det.stamp_s))
+
+
+def _first_tick_delays_s(node: TriggeredCounter, stamps: list[float]) -> np.ndarray:
+    first: dict[float, float] = {}
+    for t, stamp in node.seen:
+        first.setdefault(stamp, t)
+    return np.array([first[s] - s for s in stamps if s in first])
+
+
+def test_tick_on_starts_a_tick_at_each_arrival_and_bounds_the_rate():
+    """A 20 Hz node with tick_on fed at 20 Hz: once locked to the stream, a message is seen
+    within a few ms (on the schedule alone it waits 25 ms on average, up to 50 ms); a flood at
+    200 Hz raises its rate to at most 1/0.9 of the target; without arrivals it keeps its
+    schedule."""
+    ns, ep = unique_ns(), endpoint()
+    node = TriggeredCounter(name="triggered", rate_hz=20.0)
+    run = Running(node, ns, ep)
+    rng = np.random.default_rng(7)
+    try:
+        with open_session(SessionOptions(connect=(ep,))) as s:
+            det = s.declare_publisher(keys.key(ns, keys.PEDS_DETECTIONS))
+            wait_until(lambda: det.matching_status.matching, 10)
+            bursts = []
+            for _ in range(3):      # a 20 Hz stream with 5 ms of jitter, its phase moved twice
+                time.sleep(rng.uniform(0.1, 0.3))
+                bursts.append([])
+                for _ in range(20):
+                    time.sleep(rng.uniform(0.045, 0.055))
+                    bursts[-1].append(time.time())
+                    det.put(codec.encode(detections(1, bursts[-1][-1])))
+            stamps = [t for b in bursts for t in b]
+            wait_until(lambda: len(_first_tick_delays_s(node, stamps)) == len(stamps), 5,
+                       message="a tick after every arrival")
+            # after a phase jump the ticks move towards the arrivals by 0.1 period (5 ms) per
+            # tick, so that a flood cannot speed the node up: locked within 10 arrivals
+            for b in bursts:
+                locked_ms = 1e3 * _first_tick_delays_s(node, b[10:])
+                assert np.median(locked_ms) <= 3.0 and locked_ms.max() <= 12.0, np.round(locked_ms, 1)
+            assert run.runner.triggered_ticks >= 30
+            n0, t0 = run.runner.ticks, time.monotonic()
+            while time.monotonic() - t0 < 1.0:        # a flood: 200 Hz
+                det.put(codec.encode(detections(2, time.time())))
+                time.sleep(0.005)
+            flood_hz = (run.runner.ticks - n0) / (time.monotonic() - t0)
+            assert flood_hz <= 1.05 * 20.0 / 0.9, flood_hz
+            det.undeclare()
+        n0, t0 = run.runner.ticks, time.monotonic()
+        wait_until(lambda: time.monotonic() - t0 >= 1.5, 5, interval_s=0.05)
+        quiet_hz = (run.runner.ticks - n0) / (time.monotonic() - t0)
+        assert 0.85 * 20 <= quiet_hz <= 1.05 * 20, quiet_hz
+        assert run.runner.diagnostics(1.0).extra["ticks_triggered"] == run.runner.triggered_ticks
+    finally:
+        run.close()
+
+
+def test_tick_on_a_faster_stream_keeps_the_rate_and_ticks_on_arrivals():
+    """A 10 Hz node fed at 20 Hz: it ticks at 10 Hz, each tick right after an arrival."""
+    ns, ep = unique_ns(), endpoint()
+    node = TriggeredCounter(name="slower", rate_hz=10.0)
+    run = Running(node, ns, ep)
+    rng = np.random.default_rng(8)
+    try:
+        with open_session(SessionOptions(connect=(ep,))) as s:
+            det = s.declare_publisher(keys.key(ns, keys.PEDS_DETECTIONS))
+            wait_until(lambda: det.matching_status.matching, 10)
+            time.sleep(rng.uniform(0.0, 0.1))
+            stamps = []
+            n0 = run.runner.ticks
+            for _ in range(60):
+                time.sleep(rng.uniform(0.045, 0.055))
+                stamps.append(time.time())
+                det.put(codec.encode(detections(1, stamps[-1])))
+            rate_hz = (run.runner.ticks - n0) / (stamps[-1] - stamps[0])
+            det.undeclare()
+        assert 0.9 * 10 <= rate_hz <= 1.1 * 10, rate_hz
+        late = [(t - max(st for st in stamps if st <= t)) * 1e3 for t, _ in node.seen
+                if t > stamps[10] and t < stamps[-1]]
+        assert np.median(late) <= 3.0, np.round(late, 1)   # the newest arrival, just received
+    finally:
+        run.close()
+
+
+def test_tick_on_must_name_an_input():
+    class Bad(CounterNode):
+        tick_on = "nothing"
+    with pytest.raises(ValueError, match="tick_on 'nothing'"):
+        ZenohRunner(Bad(), session=None)
