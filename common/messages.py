@@ -187,13 +187,14 @@ class ReferencePath:
     waypoints_m: np.ndarray = array_field("f8", ("w", 2))
 
 
-@message("guidance.trajectories")
+@message("guidance.trajectories", version=2)   # 2: predictions_stamp_s
 class GuidanceTrajectories:
     """Every candidate guidance trajectory of one guidance iteration.
 
     Trajectory i is sampled at `stamp_s + j * dt_s` in `positions_m[i, j]` and
     `velocities_mps[i, j]`; `ids` are the propagated trajectory IDs (the paper's beta),
-    `costs` the selection cost J_select, `selected` the index of the selected one or -1.
+    `costs` the selection cost J_select, `selected` the index of the selected one or -1;
+    `predictions_stamp_s` the stamp of the predictions planned around (-1: none).
     """
 
     stamp_s: float
@@ -203,16 +204,19 @@ class GuidanceTrajectories:
     costs: np.ndarray = array_field("f8", ("m",))
     positions_m: np.ndarray = array_field("f8", ("m", "k", 2))
     velocities_mps: np.ndarray = array_field("f8", ("m", "k", 2))
+    predictions_stamp_s: float = -1.0
 
     @property
     def count(self) -> int:
         return int(self.ids.shape[0])
 
 
-@message("mpcc.plan")
+@message("mpcc.plan", version=2)   # 2: predictions_stamp_s
 class MpccPlan:
     """The MPCC's plan: states (k, nx) = [x, y, heading, v, s] and inputs (k-1, nu) = [a, omega]
-    at `stamp_s + j * dt_s`. `method` is 'guidance' or 'lmpcc'; `status` the solver outcome."""
+    at `stamp_s + j * dt_s`. `method` is 'guidance' or 'lmpcc'; `status` the solver outcome;
+    `predictions_stamp_s` the stamp of the predictions it was planned with (-1: none), so that a
+    recorder can tell which detections a command accounts for."""
 
     stamp_s: float
     dt_s: float
@@ -222,6 +226,7 @@ class MpccPlan:
     inputs: np.ndarray = array_field("f8", ("k1", "nu"))
     guidance_id: int = -1
     solve_ms: float = 0.0
+    predictions_stamp_s: float = -1.0
 
 
 @message("diag")

@@ -7,33 +7,37 @@
 Starts the services as `gmpcc demo` does (separate processes, Zenoh peers on loopback, a fresh
 namespace), starts a mission on the scenario (its pedestrians detected at 20 Hz, the reference
 path extended far ahead so the robot drives for the whole benchmark) and then, `--trials` times
-at random instants (`--interval` s apart plus a uniform jitter of one MPCC period, so that the
-trials fall at every phase of the services' tick schedules), publishes one extra detection of a
-*marker*: a pedestrian with an id never used before, 6 m ahead of the robot and 4.5 m to its
-side (off the road: it changes the plans little).
+(`--interval` s apart plus a uniform jitter of one MPCC period), adds to the detector's next
+regular 20 Hz message the detection of a *marker*: a pedestrian with an id never used before,
+6 m ahead of the robot and 4.5 m to its side (off the road: it changes the plans little). A new
+pedestrian appears in a detector's message like that, so the figure is what a robot sees; the
+services' tick phases relative to the detector's stream are what they settle to (locked to it
+with `tick_on`, the default of the predictor and the MPCC; set by each process's start with
+`--set predictor.tick_on=schedule --set mpcc.tick_on=schedule`).
 
 Definition (all times are wall-clock receive times in this process, which is one loopback hop
 from every service, like the services are from each other):
 
-- t_det: the marker's detection is published (its stamp);
+- t_det: the detections message with the marker is published (its stamp);
 - t_pred: the first peds/predictions containing the marker's id arrives;
-- t_cmd: the first robot/cmd stamped at or after t_pred arrives. The MPCC stamps a command with
-  its tick's start time and reads its inputs right at that start, so this is the first command
-  of a tick that had the marker's predictions (to within the difference between this process's
-  and the MPCC's receive times of the same predictions message, well below a millisecond on
-  loopback; a tick starting inside that difference is attributed one tick early or late);
+- t_cmd: the first mpcc/plan planned with those predictions or newer ones arrives (its
+  `predictions_stamp_s` at or after theirs). The MPCC publishes the command of that tick just
+  before the plan, so this is when the first command that accounts for the marker is out;
 - `e2e` = t_cmd - t_det; `detection_to_predictions` = t_pred - t_det (the predictor's queueing
   and tick); `predictions_to_cmd` = t_cmd - t_pred (waiting for the MPCC's tick, its compute,
   one hop).
 - with guidance also the chain through the guidance planner: t_guid, the first
-  guidance/trajectories stamped at or after t_pred; `e2e_via_guidance` = the first robot/cmd
-  stamped at or after t_guid, minus t_det.
+  guidance/trajectories planned around those predictions or newer ones (its
+  `predictions_stamp_s`); `e2e_via_guidance` = the first robot/cmd
+  stamped at or after t_guid, minus t_det (a command of a tick that started inside the
+  sub-millisecond difference between this process's and the MPCC's receive times is attributed
+  one tick early or late).
 
-The predictions -> command part is set by the phase between the predictor's and the MPCC's
-tick schedules (both 20 Hz by default, each fixed from its process's start): within one launch
-it hardly varies, between launches it can be anywhere in one MPCC period. The services are
-therefore started `--launches` times afresh and the trials pooled; `per_launch` in the JSON
-keeps each launch's own figures.
+On the fixed schedules (`tick_on: schedule`), each stage's wait is set by the phase between its
+tick schedule and the stream it reads, fixed from its process's start: within one launch it
+hardly varies, between launches it can be anywhere in one period. The services are therefore
+started `--launches` times afresh and the trials pooled; `per_launch` in the JSON keeps each
+launch's own figures.
 
 A trial not complete within 2 s is counted in `lost`. Reports p50, p95, mean, min, max [ms] of
 each, the services' timing table, and with --json the document (format gmpcc-bench-latency-1).
@@ -107,6 +111,7 @@ class Trial:
     marker_id: int
     t_det: float
     t_pred: float | None = None
+    pred_stamp: float | None = None   # stamp of the first predictions with the marker
     t_guid: float | None = None
     t_cmd: float | None = None
     t_cmd_guid: float | None = None
@@ -128,21 +133,26 @@ class LatencyTracker:
         self.trials.append(trial)
         self.open.append(trial)
 
-    def predictions(self, ids: np.ndarray, t_rx: float) -> None:
+    def predictions(self, ids: np.ndarray, stamp_s: float, t_rx: float) -> None:
         present = set(int(i) for i in ids)
         for tr in self.open:
             if tr.t_pred is None and tr.marker_id in present and t_rx >= tr.t_det:
-                tr.t_pred = t_rx
+                tr.t_pred, tr.pred_stamp = t_rx, stamp_s
 
-    def guidance(self, stamp_s: float, t_rx: float) -> None:
+    def guidance(self, predictions_stamp_s: float, t_rx: float) -> None:
         for tr in self.open:
-            if tr.t_pred is not None and tr.t_guid is None and stamp_s >= tr.t_pred:
+            if (tr.pred_stamp is not None and tr.t_guid is None
+                    and predictions_stamp_s >= tr.pred_stamp):
                 tr.t_guid = t_rx
+
+    def plan(self, predictions_stamp_s: float, t_rx: float) -> None:
+        for tr in self.open:
+            if (tr.pred_stamp is not None and tr.t_cmd is None
+                    and predictions_stamp_s >= tr.pred_stamp):
+                tr.t_cmd = t_rx
 
     def command(self, stamp_s: float, t_rx: float) -> None:
         for tr in self.open:
-            if tr.t_pred is not None and tr.t_cmd is None and stamp_s >= tr.t_pred:
-                tr.t_cmd = t_rx
             if tr.t_guid is not None and tr.t_cmd_guid is None and stamp_s >= tr.t_guid:
                 tr.t_cmd_guid = t_rx
 
@@ -190,7 +200,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             stop_event: threading.Event, with_guidance: bool) -> dict:
     """Run the mission with markers and return {latency_ms, services, ...} (see module doc)."""
     from common import keys
-    from common.messages import (GuidanceTrajectories, PedestrianDetections,
+    from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
                                  PedestrianPredictions, RobotState, ServiceDiagnostics,
                                  VelocityCommand)
     from common.runtime.orchestra import DiagCollector, reference_path_msg, wait_ready
@@ -200,7 +210,8 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     diag_inbox = link.subscribe(f"{keys.DIAG_PREFIX}/**", ServiceDiagnostics)
     states = link.subscribe(keys.ROBOT_STATE, RobotState)
     pred_tap = link.tap(keys.PEDS_PREDICTIONS)
-    cmd_tap = link.tap(keys.ROBOT_CMD)
+    cmd_tap = link.tap(keys.ROBOT_CMD) if with_guidance else None
+    plan_tap = link.tap(keys.MPCC_PLAN)
     guid_tap = link.tap(keys.GUIDANCE_TRAJECTORIES) if with_guidance else None
     publish_det = link.publisher(keys.PEDS_DETECTIONS)
     publish_path = link.publisher(keys.PATH_REFERENCE)
@@ -223,40 +234,44 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     while not stop_event.is_set():
         now = time.time()
         if now >= next_det:
-            publish_det(PedestrianDetections(stamp_s=now, ids=ids,
-                                             positions_m=peds.detect(now - t0)))
+            det_ids, det_xy = ids, peds.detect(now - t0)
+            if markers < trials and now >= next_marker:
+                for s in states.take():
+                    robot_xy = np.array([s.x_m, s.y_m])
+                marker_id = MARKER_ID_BASE + markers
+                det_ids = np.append(ids, np.int64(marker_id))
+                det_xy = np.vstack([det_xy, [robot_xy[0] + MARKER_AHEAD_M, MARKER_SIDE_M]])
+                tracker.start(Trial(marker_id, now))
+                markers += 1
+                next_marker = now + interval_s + rng.uniform(0.0, mpcc_period_s)
+            publish_det(PedestrianDetections(stamp_s=now, ids=det_ids, positions_m=det_xy))
             next_det += det_period_s * max(1, math.floor((now - next_det) / det_period_s) + 1)
         if now >= next_path:
             publish_path(reference_path_msg(scenario, world, now))
             next_path += 1.0
-        if markers < trials and now >= next_marker:
-            for s in states.take():
-                robot_xy = np.array([s.x_m, s.y_m])
-            stamp = time.time()
-            tracker.start(Trial(MARKER_ID_BASE + markers, stamp))
-            publish_det(PedestrianDetections(
-                stamp_s=stamp, ids=np.array([MARKER_ID_BASE + markers], dtype=np.int64),
-                positions_m=np.array([[robot_xy[0] + MARKER_AHEAD_M, MARKER_SIDE_M]])))
-            markers += 1
-            next_marker = stamp + interval_s + rng.uniform(0.0, mpcc_period_s)
         # arrivals, in stream order: predictions before guidance before commands (a later
         # stage's message is only matched against an earlier stage's arrival time)
         if any(tr.t_pred is None for tr in tracker.open):
             preds, errors = _decoded(pred_tap, PedestrianPredictions)
             decode_errors += errors
             for p, t_rx in preds:
-                tracker.predictions(p.ids, t_rx)
+                tracker.predictions(p.ids, float(p.stamp_s), t_rx)
         else:
             pred_tap.take()   # nothing to look for: do not decode
         if guid_tap is not None:
             guids, errors = _decoded(guid_tap, GuidanceTrajectories)
             decode_errors += errors
             for g, t_rx in guids:
-                tracker.guidance(float(g.stamp_s), t_rx)
-        cmds, errors = _decoded(cmd_tap, VelocityCommand)
+                tracker.guidance(float(g.predictions_stamp_s), t_rx)
+        plans, errors = _decoded(plan_tap, MpccPlan)
         decode_errors += errors
-        for c, t_rx in cmds:
-            tracker.command(float(c.stamp_s), t_rx)
+        for plan, t_rx in plans:
+            tracker.plan(float(plan.predictions_stamp_s), t_rx)
+        if cmd_tap is not None:
+            cmds, errors = _decoded(cmd_tap, VelocityCommand)
+            decode_errors += errors
+            for c, t_rx in cmds:
+                tracker.command(float(c.stamp_s), t_rx)
         tracker.expire(time.time())
         diag.add(diag_inbox.take())
         if now - last_poll > 0.5:
@@ -264,7 +279,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             group.check_running()
         if markers >= trials and not tracker.open:
             break
-        due = min(next_det, next_path, next_marker if markers < trials else math.inf)
+        due = min(next_det, next_path)
         # wake for the next publication, or every 10 ms to read arrivals (their times are
         # taken on arrival, not here, so reading late does not bias the figures)
         stop_event.wait(min(max(0.0, due - time.time()), 0.01))

@@ -52,6 +52,8 @@ class GuidanceConfig:
     """The guidance planner: Visibility-PRM in (x, y, t), topology, propagation, smoothing, selection."""
 
     rate_hz: float = bounded(20.0, 0.1, 1000.0)
+    # a tick starts as predictions arrive (the runner's tick_on), or only on the schedule
+    tick_on: str = choice("predictions", ("predictions", "schedule"))
     horizon_steps: int = bounded(120, 2, 2000)        # N_PRM (Table I)
     dt_s: float = bounded(0.05, 0.001, 1.0)           # h: spacing of the published samples
     seed: int = bounded(0, 0, 2**31 - 1)

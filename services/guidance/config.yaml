@@ -1,5 +1,6 @@
 # Guidance planner (de Groot et al., ICRA 2023, Section III; Table I). Units in names and comments.
 rate_hz: 20.0                # [Hz] guidance/trajectories publication rate
+tick_on: predictions         # tick as predictions arrive (at most 1.11 x rate_hz), or: schedule
 horizon_steps: 120           # N_PRM [steps] (Table I): 6 s at dt_s
 dt_s: 0.05                   # [s] h: spacing of the published trajectory samples
 seed: 0                      # numpy Generator seed of the PRM sampler

@@ -12,6 +12,7 @@ arrays for `services.guidance.plotting`.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -284,9 +285,12 @@ class GuidancePlanner:
         ms["selection"] = _lap(t)
         ms["total"] = _lap(tic)
 
+        pred_stamp = getattr(predictions, "stamp_s", None)
         msg = GuidanceTrajectories(stamp_s=float(now_s), dt_s=cfg.dt_s, selected=selected, ids=ids,
                                    costs=costs, positions_m=np.ascontiguousarray(pos),
-                                   velocities_mps=np.ascontiguousarray(vel))
+                                   velocities_mps=np.ascontiguousarray(vel),
+                                   predictions_stamp_s=(float(pred_stamp) if pred_stamp is not None
+                                                        and math.isfinite(pred_stamp) else -1.0))
         stats = {
             "guards": graph.guard_count if graph else 0,
             "connectors": graph.connector_count if graph else 0,

@@ -28,6 +28,7 @@ class GuidanceNode(Node):
         self.config = config
         self.world = world
         self.rate_hz = config.rate_hz
+        self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.planner = GuidancePlanner(config, world)
         self.last_result: GuidanceResult | None = None
         self.ticks_without_inputs = 0

@@ -23,6 +23,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -103,12 +104,16 @@ class Mpcc:
         and the outcome. Never raises: an unexpected error brakes with status braking:internal-error."""
         t0 = time.perf_counter()
         try:
-            return self._step(state, predictions, path, guidance, now_s, t0)
+            result = self._step(state, predictions, path, guidance, now_s, t0)
         except Exception as exc:  # noqa: BLE001 - the control loop must always get a command
             self._warm = None
             x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
             res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "internal-error", "lmpcc", -1)
-            return self._finish(res, t0, {"error": f"{type(exc).__name__}: {exc}"[:200]})
+            result = self._finish(res, t0, {"error": f"{type(exc).__name__}: {exc}"[:200]})
+        stamp = getattr(predictions, "stamp_s", None)
+        if stamp is not None and math.isfinite(stamp):
+            result.plan = dataclasses.replace(result.plan, predictions_stamp_s=float(stamp))
+        return result
 
     def _step(self, state, predictions, path, guidance, now_s, t0) -> MpccResult:
         c, N, h = self.config, self.N, self.h

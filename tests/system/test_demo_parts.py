@@ -168,13 +168,14 @@ def test_latency_tracker_follows_a_marker_through_the_stages():
 
     tr = LatencyTracker(with_guidance=True)
     tr.start(Trial(marker_id=7, t_det=10.000))
-    tr.command(stamp_s=10.001, t_rx=10.006)            # a tick before the predictions: no
-    tr.predictions(np.array([1, 2]), t_rx=10.020)       # predictions without the marker: no
-    tr.predictions(np.array([1, 7]), t_rx=10.030)       # t_pred
-    tr.guidance(stamp_s=10.029, t_rx=10.040)            # a guidance tick started before: no
+    tr.plan(predictions_stamp_s=9.998, t_rx=10.006)    # planned before the marker: no
+    tr.predictions(np.array([1, 2]), stamp_s=10.017, t_rx=10.020)   # without the marker: no
+    tr.predictions(np.array([1, 7]), stamp_s=10.027, t_rx=10.030)   # t_pred
+    tr.plan(predictions_stamp_s=10.017, t_rx=10.035)   # planned with the older predictions: no
+    tr.guidance(predictions_stamp_s=10.017, t_rx=10.040)   # around older predictions: no
     tr.command(stamp_s=10.029, t_rx=10.035)             # an MPCC tick started before: no
-    tr.command(stamp_s=10.050, t_rx=10.056)             # t_cmd
-    tr.guidance(stamp_s=10.060, t_rx=10.070)            # t_guid
+    tr.plan(predictions_stamp_s=10.027, t_rx=10.056)   # t_cmd
+    tr.guidance(predictions_stamp_s=10.027, t_rx=10.070)   # t_guid
     tr.command(stamp_s=10.100, t_rx=10.105)             # t_cmd via guidance
     tr.expire(10.2)
     assert not tr.open and tr.lost == 0

@@ -204,6 +204,14 @@ def test_lost_predictions_cap_the_speed(mpcc):
         t += H
     assert res.extra["peds_unknown"]
     assert x[3] <= mpcc.config.unknown_speed_mps + 1e-6
+    assert res.plan.predictions_stamp_s == -1.0      # planned without predictions
+
+
+def test_the_plan_names_the_predictions_it_used(mpcc):
+    mpcc.reset()
+    pred = static_predictions(np.array([[20.0, 2.5]]), 0.7)
+    res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), pred, ROAD, None, 1.0)
+    assert res.plan.predictions_stamp_s == 0.7
 
 
 def test_predictions_never_received_cap_the_speed(mpcc):
