@@ -33,6 +33,13 @@ class Running:
         self.session.close()
 
 
+def tick_rate_hz(runner: ZenohRunner, window_s: float) -> float:
+    """The runner's achieved tick rate over the next `window_s` seconds."""
+    t0, n0 = time.monotonic(), runner.ticks
+    wait_until(lambda: time.monotonic() - t0 >= window_s, window_s + 5, interval_s=0.05)
+    return (runner.ticks - n0) / (time.monotonic() - t0)
+
+
 def detections(n: int, stamp_s: float) -> m.PedestrianDetections:
     return m.PedestrianDetections(stamp_s=stamp_s, ids=np.arange(n),
                                   positions_m=np.zeros((n, 2)))
@@ -89,9 +96,7 @@ def test_overruns_counted_and_missed_slots_skipped():
     run = Running(node, ns, ep)
     try:
         wait_until(lambda: run.runner.ticks >= 2, 15, message="first ticks")
-        t0, n0 = time.monotonic(), run.runner.ticks
-        wait_until(lambda: time.monotonic() - t0 >= 2.0, 5, interval_s=0.05)  # a 2 s window
-        rate = (run.runner.ticks - n0) / (time.monotonic() - t0)
+        rate = tick_rate_hz(run.runner, 2.0)
         r = run.runner
         assert r.overruns >= r.ticks - 1  # all but perhaps one still being counted
         # catching up back to back would give 1 / 0.07 s = 14 Hz; the grid gives 10 Hz
@@ -106,9 +111,7 @@ def test_schedule_does_not_drift():
     run = Running(node, ns, ep)
     try:
         wait_until(lambda: run.runner.ticks >= 1, 10)
-        t0, n0 = time.monotonic(), run.runner.ticks
-        wait_until(lambda: time.monotonic() - t0 >= 2.0, 5, interval_s=0.05)
-        rate = (run.runner.ticks - n0) / (time.monotonic() - t0)
+        rate = tick_rate_hz(run.runner, 2.0)
         assert 0.9 * 50 <= rate <= 1.05 * 50, rate
     finally:
         run.close()
@@ -175,9 +178,7 @@ def test_tick_on_starts_a_tick_at_each_arrival_and_bounds_the_rate():
             flood_hz = (run.runner.ticks - n0) / (time.monotonic() - t0)
             assert flood_hz <= 1.05 * 20.0 / 0.9, flood_hz
             det.undeclare()
-        n0, t0 = run.runner.ticks, time.monotonic()
-        wait_until(lambda: time.monotonic() - t0 >= 1.5, 5, interval_s=0.05)
-        quiet_hz = (run.runner.ticks - n0) / (time.monotonic() - t0)
+        quiet_hz = tick_rate_hz(run.runner, 1.5)
         assert 0.85 * 20 <= quiet_hz <= 1.05 * 20, quiet_hz
         assert run.runner.diagnostics(1.0).extra["ticks_triggered"] == run.runner.triggered_ticks
     finally:
