@@ -165,7 +165,8 @@ class VelocityCommand:
 
     A second-order (simulated) robot applies `accel_mps2` and `omega_radps`; a velocity-controlled
     driver tracks `v_mps` and `omega_radps`. `status` says where it came from ('ok', 'escape',
-    'braking:REASON' such as 'braking:infeasible', ...), `valid_for_s` how long the sender stands behind it.
+    'braking:REASON' such as 'braking:infeasible', ...), `valid_for_s` how long the sender
+    stands behind it.
     """
 
     stamp_s: float

@@ -11,9 +11,10 @@ path extended far ahead so the robot drives for the whole benchmark) and then, `
 regular 20 Hz message the detection of a *marker*: a pedestrian with an id never used before,
 6 m ahead of the robot and 4.5 m to its side (off the road: it changes the plans little). A new
 pedestrian appears in a detector's message like that, so the figure is what a robot sees; the
-services' tick phases relative to the detector's stream are what they settle to (locked to it
-with `tick_on`, the default of the predictor and the MPCC; set by each process's start with
-`--set predictor.tick_on=schedule --set mpcc.tick_on=schedule`).
+services' tick phases relative to the detector's stream are what they settle to: locked to it
+with `tick_on`, the default of the predictor, the guidance planner and the MPCC; set by each
+process's start with `--set predictor.tick_on=schedule --set mpcc.tick_on=schedule` (and
+`--set guidance.tick_on=schedule`).
 
 Definition (all times are wall-clock receive times in this process, which is one loopback hop
 from every service, like the services are from each other):

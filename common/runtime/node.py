@@ -63,9 +63,9 @@ class Node(ABC):
 
     `tick_on` names an input whose arrivals start a tick (None: the fixed schedule only). The
     Zenoh runner then ticks right after each arrival, at most one tick per 0.9 period, and on
-    the schedule when none comes (details in common/runtime/zenoh_runner.py). The MPCC on
-    predictions and the predictor on detections, at equal rates, then wait for no tick phase. The lockstep
-    simulation ignores it (its services tick in pipeline order in each step anyway).
+    the schedule when none comes (details in common/runtime/zenoh_runner.py): the predictor on
+    detections, the guidance planner and the MPCC on predictions then wait for no tick phase.
+    The lockstep simulation ignores it (its services tick in pipeline order in each step).
     """
 
     name: str = "node"
