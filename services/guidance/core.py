@@ -285,12 +285,13 @@ class GuidancePlanner:
         ms["selection"] = _lap(t)
         ms["total"] = _lap(tic)
 
-        pred_stamp = getattr(predictions, "stamp_s", None)
+        pred_stamp_s = -1.0
+        if predictions is not None and math.isfinite(predictions.stamp_s):
+            pred_stamp_s = float(predictions.stamp_s)
         msg = GuidanceTrajectories(stamp_s=float(now_s), dt_s=cfg.dt_s, selected=selected, ids=ids,
                                    costs=costs, positions_m=np.ascontiguousarray(pos),
                                    velocities_mps=np.ascontiguousarray(vel),
-                                   predictions_stamp_s=(float(pred_stamp) if pred_stamp is not None
-                                                        and math.isfinite(pred_stamp) else -1.0))
+                                   predictions_stamp_s=pred_stamp_s)
         stats = {
             "guards": graph.guard_count if graph else 0,
             "connectors": graph.connector_count if graph else 0,

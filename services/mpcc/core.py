@@ -110,9 +110,9 @@ class Mpcc:
             x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
             res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "internal-error", "lmpcc", -1)
             result = self._finish(res, t0, {"error": f"{type(exc).__name__}: {exc}"[:200]})
-        stamp = getattr(predictions, "stamp_s", None)
-        if stamp is not None and math.isfinite(stamp):
-            result.plan = dataclasses.replace(result.plan, predictions_stamp_s=float(stamp))
+        if predictions is not None and math.isfinite(predictions.stamp_s):
+            result.plan = dataclasses.replace(result.plan,
+                                              predictions_stamp_s=float(predictions.stamp_s))
         return result
 
     def _step(self, state, predictions, path, guidance, now_s, t0) -> MpccResult:

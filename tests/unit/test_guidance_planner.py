@@ -140,6 +140,8 @@ def test_predictions_resampled_by_their_stamp():
     b = GuidancePlanner(load_config(), WorldConfig()).step(RobotState(1.0, 0, 0, 0, 0), fresh, PATH, 1.0, debug=True)
     assert np.allclose(a.debug["obstacle_positions"], b.debug["obstacle_positions"])
     assert np.allclose(a.trajectories.positions_m, b.trajectories.positions_m)
+    assert a.trajectories.predictions_stamp_s == pytest.approx(0.8)   # it names what it used
+    assert b.trajectories.predictions_stamp_s == pytest.approx(1.0)
 
 
 def test_deterministic_and_reset():
@@ -170,6 +172,7 @@ def test_no_predictions_gives_straight_trajectory_and_debug_only_on_request():
     res = planner.step(RobotState(0.0, 0.0, 0.0, 0.0, 2.0), None, PATH, 0.0)
     assert res.debug is None
     tr = res.trajectories
+    assert tr.predictions_stamp_s == -1.0
     assert tr.count == 1 and tr.selected == 0
     assert np.max(np.abs(tr.positions_m[0, :, 1])) < 0.3     # through the shortest sampled connector
     assert tr.positions_m[0, -1, 0] == pytest.approx(12.0, abs=0.3)
