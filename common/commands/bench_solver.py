@@ -47,6 +47,7 @@ def _stats(ms) -> dict:
 
 def closed_loop(mpcc, scenario, seed: int, steps: int, world: WorldConfig, record: bool):
     """Run the scenario; return (records of solver inputs, update ms, closed-loop cost, outcome)."""
+    from services.robot_bridge.config import RobotBridgeConfig
     from services.robot_bridge.sim_robot import SimulatedRobot
 
     peds = scenario.instantiate(seed)
@@ -54,6 +55,7 @@ def closed_loop(mpcc, scenario, seed: int, steps: int, world: WorldConfig, recor
                          waypoints_m=scenario.waypoints_m)
     poly = Polyline(scenario.waypoints_m)
     robot = SimulatedRobot(world.robot)
+    bridge = RobotBridgeConfig()   # the bridge's rule for the emergency deceleration
     h = mpcc.h
     records, update_ms, statuses = [], [], []
     if record:
@@ -91,7 +93,7 @@ def closed_loop(mpcc, scenario, seed: int, steps: int, world: WorldConfig, recor
             e_c, e_l = tan[0] * e[1] - tan[1] * e[0], 0.0   # lag is zero at the projection
             cost += (wts.contour * e_c ** 2 + wts.lag * e_l ** 2 + wts.velocity * (st.v_mps - path.v_ref_mps) ** 2
                      + wts.acceleration * c.accel_mps2 ** 2 + wts.angular_velocity * c.omega_radps ** 2)
-            robot.apply(c.accel_mps2, c.omega_radps, emergency=c.status.startswith("braking"))
+            robot.apply(c.accel_mps2, c.omega_radps, emergency=bridge.allows_emergency(c.status))
             robot.step(h)
             t += h
             if poly.past_end(np.array([robot.x_m, robot.y_m])):

@@ -50,6 +50,11 @@ class RobotBridgeConfig:
     road_width_m: float | None = bounded(None, 0.1, 100.0)
     v_ref_mps: float | None = bounded(None, 0.0, 20.0)
 
+    def allows_emergency(self, status: str) -> bool:
+        """Whether a command of this status may use the emergency deceleration: its kind (the
+        part before ":", as in the MPCC's "braking:infeasible") is in `braking_statuses`."""
+        return status.split(":", 1)[0] in self.braking_statuses
+
     def validate(self, prefix: str) -> None:
         if self.reference_path is not None and len(self.reference_path) < 2:
             raise ConfigError("reference_path", "needs at least two waypoints")

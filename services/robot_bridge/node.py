@@ -133,7 +133,7 @@ class RobotBridgeNode(Node):
         if active is not None:
             self.braking = False
             self.driver.send(active.accel_mps2, active.omega_radps, active.v_mps,
-                             emergency=active.status.split(":", 1)[0] in cfg.braking_statuses)
+                             emergency=cfg.allows_emergency(active.status))
         else:
             if not self.braking:
                 self.watchdog_activations += 1

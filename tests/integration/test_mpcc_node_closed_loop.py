@@ -12,6 +12,7 @@ from common.messages import PedestrianPredictions, ReferencePath
 from common.runtime.node import Bus, BusContext
 from common.sim.scenarios import load_scenario
 from services.mpcc.node import build_node
+from services.robot_bridge.config import RobotBridgeConfig
 from services.robot_bridge.sim_robot import SimulatedRobot
 
 H = 0.05
@@ -28,6 +29,7 @@ def run(seed: int, drop_predictions_after_s: float | None = None, t_max_s: float
     bus.subscribe(keys.MPCC_PLAN, plans.append)
     ctx = BusContext(node, bus)
     robot = SimulatedRobot(world.robot)
+    bridge = RobotBridgeConfig()   # the bridge's rule for the emergency deceleration
     path = ReferencePath(0.0, scenario.road_width_m, world.v_ref_mps, scenario.waypoints_m)
     poly = Polyline(scenario.waypoints_m)
     bus.publish(keys.PATH_REFERENCE, path)
@@ -43,7 +45,7 @@ def run(seed: int, drop_predictions_after_s: float | None = None, t_max_s: float
                 np.zeros((peds.count, pos.shape[1], 2, 2))))
         ctx.tick(t)
         c = cmds[-1]
-        robot.apply(c.accel_mps2, c.omega_radps, emergency=c.status.startswith("braking"))
+        robot.apply(c.accel_mps2, c.omega_radps, emergency=bridge.allows_emergency(c.status))
         robot.step(H)
         speeds.append(robot.v_mps)
         t += H
