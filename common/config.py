@@ -177,6 +177,10 @@ class RobotConfig:
     brake_accel_mps2: float = bounded(-3.0, -20.0, -0.01)   # emergency braking (watchdog, fallback)
 
 
+# EXPERIMENTS.md: the straight road, waypoints [m]; the path when nobody gave one
+DEFAULT_ROAD_M = ((0.0, 0.0), (25.0, 0.0))
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """Shared facts of the world every planner works in (EXPERIMENTS.md, Table I)."""

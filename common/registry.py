@@ -11,6 +11,10 @@ from __future__ import annotations
 import importlib
 from typing import Callable
 
+class MethodUnavailable(RuntimeError):
+    """A method whose implementation (a service or an optional package) is not installed."""
+
+
 SERVICES: dict[str, str] = {
     "robot_bridge": "services.robot_bridge.node",
     "predictor": "services.predictor.node",

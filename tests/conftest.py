@@ -53,7 +53,7 @@ def wait_until(condition, timeout_s: float = 10.0, interval_s: float = 0.02, mes
 
 def gmpcc_cmd(*args: str) -> list[str]:
     """The command line of `gmpcc ARGS` run from the source tree with this interpreter."""
-    return [sys.executable, "-m", "common.cli", *map(str, args)]
+    return [sys.executable, "-m", "cli", *map(str, args)]
 
 
 class Processes:

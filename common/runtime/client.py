@@ -19,7 +19,7 @@ import zenoh
 
 from common import codec, keys
 from common.runtime.session import SessionOptions, open_session
-from common.runtime.tap import Tap
+from common.runtime.tap import LivelinessWatch, Tap
 
 
 class Inbox:
@@ -60,6 +60,8 @@ class Client:
         self._session = open_session(opts)
         self._publishers: dict[str, Any] = {}
         self._inboxes: list[Inbox] = []
+        self._watches: list[LivelinessWatch] = []
+        self._taps: list[Tap] = []
 
     def __enter__(self) -> "Client":
         return self
@@ -90,9 +92,29 @@ class Client:
         self._inboxes.append(inbox)
         return inbox
 
+    def tap(self, relative_key_expr: str) -> Tap:
+        """Raw (key, payload, receive time) samples of a key, for callers that need arrival
+        times (latency measurements) or decode only some messages."""
+        tap = Tap(self._session, keys.key(self.namespace, relative_key_expr))
+        self._taps.append(tap)
+        return tap
+
+    def liveliness(self, relative_key_expr: str = f"{keys.ALIVE_PREFIX}/**") -> LivelinessWatch:
+        """Liveliness tokens appearing and disappearing under the key expression."""
+        watch = LivelinessWatch(self._session, keys.key(self.namespace, relative_key_expr))
+        self._watches.append(watch)
+        return watch
+
     def close(self) -> None:
         if self._session is None:
             return
+        for w in [*self._watches, *self._taps]:
+            try:
+                w.close()
+            except Exception:  # noqa: BLE001 - closing must go on (session already gone)
+                pass
+        self._watches.clear()
+        self._taps.clear()
         for inbox in self._inboxes:
             try:
                 inbox.close()

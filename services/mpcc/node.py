@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import keys
-from common.config import WorldConfig
+from common.config import DEFAULT_ROAD_M, WorldConfig
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from common.runtime.node import Input, Node, Output, TickContext
@@ -44,7 +44,7 @@ class MpccNode(Node):
         self.core = Mpcc(config, world)
         self._default_path = ReferencePath(stamp_s=0.0, road_width_m=world.road_width_m,
                                            v_ref_mps=world.v_ref_mps,
-                                           waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
+                                           waypoints_m=np.array(DEFAULT_ROAD_M))
         self._extra: dict = {"method": "none", "status": "no-state"}
         self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0}
 

@@ -14,13 +14,13 @@ class RobotBridgeConfig:
     """The bridge: rate, command watchdog, the robot's start, and its mission (reference path).
 
     The robot's limits come from `WorldConfig.robot` (EXPERIMENTS.md), not from here.
-    `reference_path`, `road_width_m` and `v_ref_mps` left empty (null) come from `scenario` if one
-    is named, else from the world (the straight road (0, 0) -> (25, 0), 6 m, 2 m/s).
+    `reference_path`, `road_width_m` and `v_ref_mps` left empty (null) come from the world (the
+    straight road `DEFAULT_ROAD_M`, (0, 0) -> (25, 0), 6 m, 2 m/s).
     """
 
     rate_hz: float = bounded(50.0, 1.0, 1000.0)             # robot/state publication and control
     max_substep_s: float = bounded(0.005, 1e-4, 0.05)       # integration sub-step of the sim robot
-    driver: str = choice("sim", ("sim",))
+    driver: str = choice("sim", ("sim",))                   # the robot driven (build_node picks it)
     # watchdog: brake when no valid command arrived for cmd_timeout_s, or the newest one's own
     # valid_for_s has run out (whichever is sooner)
     cmd_timeout_s: float = bounded(0.25, 0.01, 10.0)
@@ -45,7 +45,6 @@ class RobotBridgeConfig:
     # accept only commands stamped at or after that path's stamp: the mission starts when its
     # path is published (gmpcc demo), whatever a planner commanded before
     hold_until_path: bool = False
-    scenario: str | None = None
     reference_path: list[tuple[float, float]] | None = None
     road_width_m: float | None = bounded(None, 0.1, 100.0)
     v_ref_mps: float | None = bounded(None, 0.0, 20.0)

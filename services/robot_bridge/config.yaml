@@ -14,7 +14,6 @@ start_v_mps: 0.0
 path_period_s: 1.0          # path/reference republication period [s]
 publish_path: true          # false: another program (gmpcc demo) publishes the path
 hold_until_path: false      # true: robot at rest, commands ignored, until a path arrives
-scenario: null              # a scenario name or file: its reference path and road width
-reference_path: null        # waypoints [[x_m, y_m], ...]; null: the scenario's, else (0,0)->(25,0)
-road_width_m: null          # [m]; null: the scenario's, else the world's (6 m)
+reference_path: null        # waypoints [[x_m, y_m], ...]; null: the straight road (0,0)->(25,0)
+road_width_m: null          # [m]; null: the world's (6 m)
 v_ref_mps: null             # preferred speed [m/s]; null: the world's (2 m/s)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from common.config import RobotConfig
 from common.messages import RobotState
 from services.robot_bridge.sim_robot import SimulatedRobot
 
@@ -44,12 +43,12 @@ class Driver(ABC):
 
 
 class SimDriver(Driver):
-    """The simulated robot (`SimulatedRobot`) as a driver: `update(now_s)` integrates the latched
-    input from the previous update's time to now_s. The first update only sets the time base."""
+    """A `SimulatedRobot` as a driver: `update(now_s)` integrates the latched input from the
+    previous update's time to now_s. The first update only sets the time base. Whoever made the
+    simulated robot (the lockstep simulation, which judges its true state) keeps it."""
 
-    def __init__(self, robot: RobotConfig, x_m: float = 0.0, y_m: float = 0.0,
-                 heading_rad: float = 0.0, v_mps: float = 0.0, *, max_substep_s: float = 0.005):
-        self.sim = SimulatedRobot(robot, x_m, y_m, heading_rad, v_mps, max_substep_s=max_substep_s)
+    def __init__(self, sim: SimulatedRobot):
+        self.sim = sim
         self._last_s: float | None = None
 
     def send(self, accel_mps2, omega_radps, v_mps, *, emergency=False):

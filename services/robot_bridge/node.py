@@ -29,14 +29,12 @@ import dataclasses
 import numpy as np
 
 from common import keys
-from common.config import WorldConfig
+from common.config import DEFAULT_ROAD_M, WorldConfig
 from common.messages import ReferencePath, RobotState, VelocityCommand
 from common.runtime.node import LATEST, Input, Node, Output, TickContext
-from common.sim.scenarios import load_scenario
 from services.robot_bridge.config import RobotBridgeConfig, load_config
 from services.robot_bridge.driver import Driver, SimDriver
-
-DEFAULT_PATH_M = ((0.0, 0.0), (25.0, 0.0))   # EXPERIMENTS.md: the straight road
+from services.robot_bridge.sim_robot import SimulatedRobot
 
 
 class RobotBridgeNode(Node):
@@ -52,9 +50,7 @@ class RobotBridgeNode(Node):
         if config.hold_until_path:   # the mission's start: the first path/reference to arrive
             self.inputs = (*type(self).inputs,
                            Input("path", keys.PATH_REFERENCE, ReferencePath, LATEST))
-        self.driver = driver if driver is not None else SimDriver(
-            world.robot, config.start_x_m, config.start_y_m, config.start_heading_rad,
-            config.start_v_mps, max_substep_s=config.max_substep_s)
+        self.driver = driver if driver is not None else make_driver(config, world)
         self.path = self._reference_path(config, world)
         self._last_path_s: float | None = None
         self._seen_cmd: VelocityCommand | None = None   # newest command looked at (identity)
@@ -72,17 +68,8 @@ class RobotBridgeNode(Node):
 
     @staticmethod
     def _reference_path(config: RobotBridgeConfig, world: WorldConfig) -> ReferencePath:
-        scenario = load_scenario(config.scenario) if config.scenario else None
-        if config.reference_path is not None:
-            waypoints = config.reference_path
-        elif scenario is not None:
-            waypoints = scenario.reference_path
-        else:
-            waypoints = DEFAULT_PATH_M
-        if config.road_width_m is not None:
-            width = config.road_width_m
-        else:
-            width = scenario.road_width_m if scenario is not None else world.road_width_m
+        waypoints = config.reference_path if config.reference_path is not None else DEFAULT_ROAD_M
+        width = config.road_width_m if config.road_width_m is not None else world.road_width_m
         v_ref = config.v_ref_mps if config.v_ref_mps is not None else world.v_ref_mps
         return ReferencePath(stamp_s=0.0, road_width_m=float(width), v_ref_mps=float(v_ref),
                              waypoints_m=np.asarray(waypoints, dtype=float).reshape(-1, 2))
@@ -101,11 +88,8 @@ class RobotBridgeNode(Node):
         cfg = self.config
         self.driver.update(now_s)
 
-        # the runner counts payloads its decoder refused (TickContext.rejected); a context of
-        # an older runner without that count reports none
-        rejected = getattr(ctx, "rejected", None)
-        if rejected is not None:
-            self.cmd_rejected_codec = int(rejected("cmd"))
+        # the runner counts payloads its decoder refused
+        self.cmd_rejected_codec = int(ctx.rejected("cmd"))
 
         if self._mission_stamp_s is None:
             path = ctx.latest("path")
@@ -163,8 +147,19 @@ class RobotBridgeNode(Node):
         self.driver.close()
 
 
+def make_driver(config: RobotBridgeConfig, world: WorldConfig) -> Driver:
+    """The driver `config.driver` names, the robot at the configured start."""
+    if config.driver == "sim":
+        return SimDriver(SimulatedRobot(world.robot, config.start_x_m, config.start_y_m,
+                                        config.start_heading_rad, config.start_v_mps,
+                                        max_substep_s=config.max_substep_s))
+    raise AssertionError(config.driver)   # the config's choice() admits no other
+
+
 def build_node(config_path: str | None = None, world: WorldConfig | None = None,
-               **overrides) -> RobotBridgeNode:
+               driver: Driver | None = None, **overrides) -> RobotBridgeNode:
     """The robot bridge from its config file (default: the package's config.yaml) with
-    `overrides` of top-level fields, e.g. reference_path=scenario.reference_path."""
-    return RobotBridgeNode(load_config(config_path, **overrides), world or WorldConfig())
+    `overrides` of top-level fields (reference_path=[[x, y], ...], start_x_m=...), driving
+    `driver` (default: the one the config names, built by `make_driver`)."""
+    world = world or WorldConfig()
+    return RobotBridgeNode(load_config(config_path, **overrides), world, driver)

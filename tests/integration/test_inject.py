@@ -11,7 +11,7 @@ from common import keys
 from common.messages import PedestrianDetections
 from common.runtime.client import Client
 from common.runtime.session import SessionOptions
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 from tests.conftest import ROOT, endpoint, gmpcc_cmd, wait_until
 
 

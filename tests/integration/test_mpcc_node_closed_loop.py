@@ -10,7 +10,7 @@ from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import PedestrianPredictions, ReferencePath
 from common.runtime.node import Bus, BusContext
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 from services.mpcc.node import build_node
 from services.robot_bridge.config import RobotBridgeConfig
 from services.robot_bridge.sim_robot import SimulatedRobot

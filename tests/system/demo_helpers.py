@@ -32,7 +32,7 @@ def installed_gmpcc() -> str | None:
 def run_gmpcc(tmp_path: Path, *args: str, timeout_s: float = 240.0,
               script: str | None = None) -> tuple[int, str, str]:
     """Run `gmpcc ARGS` to its end (through `script`, the installed console script, when
-    given; else `python -m common.cli`); returns (exit code, stdout, stderr).
+    given; else `python -m cli`); returns (exit code, stdout, stderr).
 
     On a timeout the command gets SIGTERM (it stops its services), then SIGKILL; afterwards any
     service PID it printed that is still alive is killed, so nothing outlives the test."""

@@ -4,7 +4,8 @@ about the orchestration, not the planner."""
 from __future__ import annotations
 
 from common.config import WorldConfig
-from common.sim.pursuit import PursuitConfig, PursuitNode
+from services.baselines.node import PursuitNode
+from services.baselines.pursuit import PursuitConfig
 
 
 def build_pursuit(config_path: str | None = None, world: WorldConfig | None = None,

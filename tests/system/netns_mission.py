@@ -2,7 +2,7 @@
 
 It runs on the robot's side (inside the robot's network namespace, as the robot's sensors
 would), because the test process itself sits in the host's namespace and cannot reach the two
-"hosts". The time base is `common.runtime.orchestra`'s (as `gmpcc demo`):
+"hosts". The time base is `orchestration`'s (as `gmpcc demo`):
 
 - it waits until every service of --wait-for holds its liveliness token and the links are
   proven: robot/state and mpcc/plan reach it, the predictor's diagnostics reach it (across the
@@ -42,9 +42,10 @@ import numpy as np
 from common import keys
 from common import messages as m
 from common.config import WorldConfig
-from common.runtime.orchestra import Link, reference_path_msg
+from common.runtime.client import Client
+from orchestration.mission import reference_path_msg
 from common.runtime.session import SessionOptions, add_zenoh_arguments
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 
 LOOP_PERIOD_S = 0.01   # the recorder's poll period: well below the 20 ms of robot/state
 # inputs whose traffic proves the links before t0 (as orchestra.READY_INPUTS: not predictions,
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
     out = sys.stdout
     started = time.monotonic()
     alive_prefix = keys.key(args.ns, keys.ALIVE_PREFIX) + "/"
-    with Link(SessionOptions.from_args(args, default_connect=False), args.ns) as link:
+    with Client(SessionOptions.from_args(args, default_connect=False), args.ns) as link:
         watch = link.liveliness()
         inboxes = {kind: link.subscribe(key) for kind, key in (
             ("state", keys.ROBOT_STATE), ("cmd", keys.ROBOT_CMD), ("plan", keys.MPCC_PLAN),

@@ -11,7 +11,7 @@ since this process cannot reach into the namespaces). `close()` stops every proc
 (SIGCONT first, so a frozen one can handle SIGTERM; SIGKILL if it does not exit) and deletes the
 namespaces; tests call it in a finalizer.
 
-From `common.runtime.orchestra` (what `gmpcc demo` runs on): `ServiceGroup` (processes by PID),
+From `orchestration` (what `gmpcc demo` runs on): `ServiceGroup` (processes by PID),
 `ServiceSpec` (here started from the placement files, `PlacedService`), `bridge_options` (the
 robot held at rest until the mission's path at t0) and `RunObserver` (outcome, collisions and
 clearance, here over the recorded states).
@@ -33,8 +33,10 @@ from pathlib import Path
 from common.config import WorldConfig
 from common.messages import RobotState
 from common.placement import DEPLOY_DIR, load_placement
-from common.runtime.orchestra import RunObserver, ServiceGroup, ServiceSpec, bridge_options
-from common.sim.scenarios import load_scenario
+from orchestration.mission import bridge_options
+from orchestration.processes import ServiceGroup, ServiceSpec
+from sim.judge import RunObserver
+from sim.scenarios import load_scenario
 
 ROOT = DEPLOY_DIR.parent
 NETNS_SH = DEPLOY_DIR / "netns.sh"
@@ -143,7 +145,7 @@ class PlacedService(ServiceSpec):
     def command(self, namespace: str, python: str = sys.executable) -> list[str]:
         # --parent-pid (as `gmpcc launch` passes): the service stops by itself if the test
         # process dies before its finalizer could stop it
-        cmd = [*self.prefix, python, "-m", "common.cli", "service", self.name,
+        cmd = [*self.prefix, python, "-m", "cli", "service", self.name,
                "--placement", self.placement, "--ns", namespace, "--log-level", self.log_level,
                "--parent-pid", str(os.getpid())]
         for k, v in self.options.items():

@@ -4,15 +4,15 @@ import subprocess
 import sys
 
 
-from common.sim.lockstep import LockstepSim
-from common.sim.scenarios import load_scenario
+from sim.lockstep import LockstepSim
+from sim.scenarios import load_scenario
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
                       "compute_ms")
 
 
 def _gmpcc(*args, cwd=None, timeout=240):
-    return subprocess.run([sys.executable, "-m", "common.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=timeout)
 
 

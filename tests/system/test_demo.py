@@ -4,8 +4,8 @@ from __future__ import annotations
 
 
 
-from common.sim.lockstep import run_once
-from common.sim.scenarios import load_scenario
+from sim.lockstep import run_once
+from sim.scenarios import load_scenario
 from tests.conftest import pid_alive
 from tests.system.demo_helpers import installed_gmpcc, read_json, run_gmpcc, service_pids
 

@@ -11,14 +11,17 @@ import sys
 import numpy as np
 import pytest
 
-from common.commands.demo import parse_rates, plan_services
+from cli.demo import parse_rates, plan_services
 from common.config import ConfigError, WorldConfig
 from common.messages import ReferencePath, RobotState, ServiceDiagnostics, VelocityCommand
 from common.runtime.node import Bus, BusContext
-from common.runtime.orchestra import (DiagCollector, Link, RunObserver, ServiceGroup,
-                                      bridge_options, loopback_plan, run_mission)
-from common.sim.metrics import SUCCESS, TIMEOUT
-from common.sim.scenarios import PedestrianSet, load_scenario, scenario_from_dict
+from common.runtime.client import Client
+from orchestration.diagnostics import DiagCollector
+from orchestration.mission import bridge_options, run_mission
+from orchestration.processes import ServiceGroup, loopback_plan
+from sim.judge import RunObserver
+from sim.metrics import SUCCESS, TIMEOUT
+from sim.scenarios import PedestrianSet, load_scenario, scenario_from_dict
 from services.robot_bridge.node import build_node as build_bridge
 from tests.conftest import ROOT, pid_alive, unique_ns
 
@@ -104,7 +107,7 @@ def test_rates_and_overrides_checked():
 def test_demo_refuses_bad_scenario_with_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nroad_width_m: wide\n")
-    out = subprocess.run([sys.executable, "-m", "common.cli", "demo", "--scenario", str(bad)],
+    out = subprocess.run([sys.executable, "-m", "cli", "demo", "--scenario", str(bad)],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "road_width_m" in out.stderr
 
@@ -147,7 +150,7 @@ def test_orchestra_with_stand_in_planner(tmp_path):
                               factories={"mpcc": "tests.system.demo_nodes:build_pursuit"})
     group = ServiceGroup(specs, unique_ns("orch"), tmp_path)
     try:
-        with Link(group.client_options(listen=(me,)), group.namespace) as link:
+        with Client(group.client_options(listen=(me,)), group.namespace) as link:
             group.start()
             result = run_mission(group, link, scenario, seed=0, ready_timeout_s=90)
         assert result.record.outcome == SUCCESS, result
@@ -164,7 +167,7 @@ def test_orchestra_with_stand_in_planner(tmp_path):
 
 
 def test_latency_tracker_follows_a_marker_through_the_stages():
-    from common.commands.bench_latency import LatencyTracker, Trial
+    from cli.bench_latency import LatencyTracker, Trial
 
     tr = LatencyTracker(with_guidance=True)
     tr.start(Trial(marker_id=7, t_det=10.000))

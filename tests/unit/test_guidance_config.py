@@ -34,7 +34,7 @@ def test_guidance_imports_no_transport():
 
 
 def test_bench_guidance_runs(capsys):
-    from common.commands import bench_guidance
+    from cli import bench_guidance
 
     parser = argparse.ArgumentParser()
     bench_guidance.add_arguments(parser, "guidance")

@@ -7,7 +7,7 @@ from common.config import WorldConfig
 from common.messages import (GuidanceTrajectories, PedestrianPredictions, ReferencePath,
                              RobotState)
 from common.runtime.node import Bus, BusContext
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 from services.guidance.config import load_config
 from services.guidance.core import GuidancePlanner
 from services.guidance.node import build_node

@@ -1,13 +1,20 @@
-"""Transport stays out of the algorithms: zenoh is imported only under common/runtime/, and the
-algorithm cores (every module of services/<name>/ but its node.py) reach neither zenoh nor
-msgpack, directly or through the modules they import (a static scan of the import graph)."""
+"""The import graph, read statically (every import anywhere in a file, relative ones resolved):
+
+- layers point down only: common/ -> services/ -> sim/ -> orchestration/ -> cli/ (a module
+  imports its own layer or lower ones), and the robot bridge imports nothing above common/;
+- no two modules import each other in a circle, directly or through others;
+- transport stays out of the algorithms: zenoh is imported only under common/runtime/, and the
+  algorithm cores (every module of services/<name>/ but its node.py) reach neither zenoh nor
+  msgpack, directly or through the modules they import."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("common", "services")
+# the layers, bottom first: a module may import from its own layer and the ones before it
+LAYERS = ("common", "services", "sim", "orchestration", "cli")
+PACKAGES = LAYERS
 TRANSPORT = ("zenoh", "msgpack")
 
 
@@ -84,4 +91,88 @@ def test_the_scan_sees_an_import():
     g = graph()
     assert reaches(g, "common.codec", ("msgpack",))
     assert reaches(g, "common.runtime.zenoh_runner", ("zenoh",))
-    assert reaches(g, "common.commands.monitor", ("zenoh",))  # through common.runtime
+    assert reaches(g, "cli.monitor", ("zenoh",))  # through common.runtime
+
+
+def internal(g: dict[str, set[str]], imp: str) -> str | None:
+    """The module of the tree that an imported name is (or whose attribute it is), or None."""
+    for cand in (imp, imp.rpartition(".")[0]):
+        if cand in g:
+            return cand
+    return None
+
+
+def layer_violations(g: dict[str, set[str]]) -> list[str]:
+    rank = {name: i for i, name in enumerate(LAYERS)}
+    out = []
+    for mod, imps in g.items():
+        for imp in imps:
+            top = imp.split(".")[0]
+            if top in rank and rank[top] > rank[mod.split(".")[0]]:
+                out.append(f"{mod} imports {imp} (layer {top} is above {mod.split('.')[0]})")
+    return sorted(out)
+
+
+def cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), each a circle."""
+    edges = {m: sorted({t for i in imps if (t := internal(g, i)) and t != m}) for m, imps in g.items()}
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in edges[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_layers_point_down():
+    bad = layer_violations(graph())
+    assert not bad, "imports pointing up the layers:\n" + "\n".join(bad)
+
+
+def test_robot_bridge_imports_nothing_above_common():
+    g = graph()
+    bridge = [m for m in g if m.startswith("services.robot_bridge")]
+    assert bridge
+    bad = sorted(f"{m} imports {i}" for m in bridge for i in g[m]
+                 if i.split(".")[0] in LAYERS and i.split(".")[0] != "common"
+                 and not i.startswith("services.robot_bridge"))
+    assert not bad, bad
+
+
+def test_no_import_circles():
+    found = cycles(graph())
+    assert not found, f"modules that import each other in a circle: {found}"
+
+
+def test_the_layer_checks_see_a_violation():
+    """The checks are not blind: an upward import and a circle planted in a copy of the graph
+    are found."""
+    g = {m: set(i) for m, i in graph().items()}
+    g["common.geometry"].add("sim.scenarios")
+    assert layer_violations(g) == ["common.geometry imports sim.scenarios "
+                                   "(layer sim is above common)"]
+    g = {m: set(i) for m, i in graph().items()}
+    g["common.geometry"].add("common.config")
+    g["common.config"].add("common.geometry")
+    assert ["common.config", "common.geometry"] in cycles(g)

@@ -9,7 +9,7 @@ from common import keys
 from common.config import ConfigError
 from common.messages import PedestrianDetections, PedestrianPredictions
 from common.runtime.node import Bus, BusContext
-from common.sim.scenarios import PedestrianSet
+from sim.scenarios import PedestrianSet
 from services.predictor.config import PredictorConfig
 from services.predictor.core import Predictor, process_noise, transition
 from services.predictor.node import build_node

@@ -248,11 +248,16 @@ def test_reference_path_published_about_once_a_second_from_config():
     assert (p.road_width_m, p.v_ref_mps) == (4.0, WorldConfig().v_ref_mps)
 
 
-def test_reference_path_from_scenario_and_defaults():
-    assert build_node().path.waypoints_m.tolist() == [[0, 0], [25, 0]]
-    node = build_node(scenario="headon-2", v_ref_mps=1.5)
+def test_reference_path_from_config_values_and_defaults():
+    """The mission reaches the bridge as data; it knows nothing of scenarios."""
+    node = build_node()
     assert node.path.waypoints_m.tolist() == [[0, 0], [25, 0]]
-    assert (node.path.road_width_m, node.path.v_ref_mps) == (6.0, 1.5)
+    assert (node.path.road_width_m, node.path.v_ref_mps) == (6.0, 2.0)
+    node = build_node(reference_path=[[1, 2], [9, 2], [9, 8]], road_width_m=3.0, v_ref_mps=1.5)
+    assert node.path.waypoints_m.tolist() == [[1, 2], [9, 2], [9, 8]]
+    assert (node.path.road_width_m, node.path.v_ref_mps) == (3.0, 1.5)
+    with pytest.raises(ConfigError, match="scenario"):
+        build_node(scenario="headon-2")
 
 
 def test_bad_config_is_refused_naming_the_field(tmp_path):

@@ -2,7 +2,7 @@
 import pytest
 
 from common.config import ConfigError
-from common.sim.scenarios import BUILTIN_SCENARIOS, load_scenario
+from sim.scenarios import BUILTIN_SCENARIOS, load_scenario
 
 
 def _write(tmp_path, text):

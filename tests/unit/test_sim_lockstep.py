@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from common.sim.lockstep import LockstepSim, SimOptions, run_once
-from common.sim.methods import Planners
-from common.sim.metrics import SUCCESS
-from common.sim.scenarios import load_scenario, scenario_from_dict
+from sim.lockstep import LockstepSim, SimOptions, run_once
+from sim.methods import Planners
+from sim.metrics import SUCCESS
+from sim.scenarios import load_scenario, scenario_from_dict
 
 
 def _standing(x_m, y_m):

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from common.sim.lockstep import base_step_s
-from common.sim.metrics import (ERROR, SUCCESS, TIMEOUT, RunRecord, aggregate, clearances_m,
+from sim.lockstep import base_step_s
+from sim.metrics import (ERROR, SUCCESS, TIMEOUT, RunRecord, aggregate, clearances_m,
                                 is_collision, timing_stats)
 
 

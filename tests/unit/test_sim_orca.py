@@ -1,8 +1,8 @@
 """The ORCA baseline (optional pyrvo): deterministic, avoids a head-on pair, clear error if absent."""
 import pytest
 
-from common.sim.lockstep import LockstepSim, run_once
-from common.sim.scenarios import load_scenario
+from sim.lockstep import LockstepSim, run_once
+from sim.scenarios import load_scenario
 
 
 def test_orca_deterministic_and_avoids_headon():
@@ -18,7 +18,7 @@ def test_orca_deterministic_and_avoids_headon():
 def test_orca_missing_package_is_a_clear_error(monkeypatch):
     import builtins
 
-    from common.sim.methods import MethodUnavailable
+    from sim.methods import MethodUnavailable
     real_import = builtins.__import__
 
     def no_pyrvo(name, *args, **kwargs):

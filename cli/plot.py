@@ -49,7 +49,7 @@ def run(args) -> int:
 
 
 def _plot_results(args) -> int:
-    from common.sim.plots import plot_bench
+    from sim.plots import plot_bench
 
     path = Path(args.results)
     try:
@@ -66,15 +66,15 @@ def _plot_results(args) -> int:
 
 
 def _options(args, record_stride: int = 0):
-    from common.sim.lockstep import SimOptions
+    from sim.lockstep import SimOptions
     return SimOptions(oracle_predictions=args.oracle_predictions, record_stride=record_stride)
 
 
 def _plot_run(args) -> int:
-    from common.sim.lockstep import run_once
-    from common.sim.methods import MethodUnavailable
-    from common.sim.plots import plot_run
-    from common.sim.scenarios import load_scenario
+    from sim.lockstep import run_once
+    from sim.methods import MethodUnavailable
+    from sim.plots import plot_run
+    from sim.scenarios import load_scenario
 
     scenario = load_scenario(args.run)
     try:
@@ -93,10 +93,10 @@ def _plot_run(args) -> int:
 
 
 def _plot_guidance(args) -> int:
-    from common.sim.lockstep import run_once
-    from common.sim.methods import MethodUnavailable
-    from common.sim.plots import plot_guidance
-    from common.sim.scenarios import load_scenario
+    from sim.lockstep import run_once
+    from sim.methods import MethodUnavailable
+    from sim.plots import plot_guidance
+    from sim.scenarios import load_scenario
 
     if not args.scenario or args.time is None:
         print("gmpcc plot: --guidance needs --scenario NAME and --time T_S", file=sys.stderr)

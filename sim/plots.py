@@ -20,8 +20,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
 from common.geometry import road_edges  # noqa: E402
-from common.sim.metrics import QUANTILE_LEVELS_PCT  # noqa: E402
-from common.sim.paper import METHOD_TITLES, SCENARIO_TITLES  # noqa: E402
+from sim.metrics import QUANTILE_LEVELS_PCT  # noqa: E402
+from sim.paper import METHOD_TITLES, SCENARIO_TITLES  # noqa: E402
 
 SHORT_TITLES = {"lmpcc": "LMPCC", "guidance": "G-MPCC", "orca": "ORCA", "straight": "pursuit"}
 METHOD_COLOURS = {"lmpcc": "tab:blue", "guidance": "tab:orange", "orca": "tab:green",

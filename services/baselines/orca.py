@@ -18,13 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import keys
 from common.config import WorldConfig, bounded
 from common.geometry import Polyline, road_edges
 from common.messages import PedestrianPredictions, ReferencePath, RobotState, VelocityCommand
-from common.runtime.node import Input, Node, Output
-from common.sim.methods import MethodUnavailable
-from common.sim.pursuit import carrot_velocity, unicycle_command
+from common.registry import MethodUnavailable
+from services.baselines.pursuit import carrot_velocity, unicycle_command
 
 
 @dataclass(frozen=True)
@@ -59,27 +57,20 @@ def _signed_area(poly) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
-class OrcaNode(Node):
-    """Method `orca`: inputs robot/state, peds/predictions, path/reference; output robot/cmd."""
-
-    name = "orca"
+class Orca:
+    """ORCA towards a carrot on the reference path: `step(state, predictions, path, now_s)` gives
+    the unicycle command [m/s, rad/s, m/s^2] that tracks ORCA's collision-free velocity."""
 
     def __init__(self, world: WorldConfig, config: OrcaConfig | None = None):
         self._rvo = load_pyrvo()
         self.config = config or OrcaConfig()
         self.world = world
-        self.rate_hz = self.config.rate_hz
-        self.inputs = (Input("state", keys.ROBOT_STATE, RobotState),
-                       Input("predictions", keys.PEDS_PREDICTIONS, PedestrianPredictions),
-                       Input("path", keys.PATH_REFERENCE, ReferencePath))
-        self.outputs = (Output("cmd", keys.ROBOT_CMD, VelocityCommand),)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
         self._sim = None
         self._path_msg: ReferencePath | None = None
         self._path: Polyline | None = None
-        self._seq = 0
 
     def _simulator(self, path_msg: ReferencePath):
         """A fresh RVO2 simulator with the road edges of this path as obstacles."""
@@ -107,11 +98,9 @@ class OrcaNode(Node):
         """Where a spare agent waits: far from everything and from each other [m]."""
         return (1.0e5 + 100.0 * agent, 1.0e5)
 
-    def tick(self, ctx) -> None:
-        state, path_msg = ctx.latest("state"), ctx.latest("path")
-        preds = ctx.latest("predictions")
-        if state is None or path_msg is None:
-            return
+    def step(self, state: RobotState, preds: PedestrianPredictions | None,
+             path_msg: ReferencePath, now_s: float) -> VelocityCommand:
+        """One ORCA step at `now_s` [s] (the simulator's time step is 1 / rate_hz)."""
         if path_msg is not self._path_msg:
             self._path_msg, self._path = path_msg, Polyline(path_msg.waypoints_m)
             self._sim = self._simulator(path_msg)
@@ -131,7 +120,7 @@ class OrcaNode(Node):
                           c.time_horizon_s, c.time_horizon_obst_s, 0.01, 0.0, (0.0, 0.0))
         if n:
             # the pedestrians at now, by the predictions' constant velocity from their stamp
-            now = preds.positions_at(np.array([ctx.now_s]))[:, 0, :]
+            now = preds.positions_at(np.array([now_s]))[:, 0, :]
         for a in range(1, sim.get_num_agents()):
             if a <= n:
                 p, v = now[a - 1], preds.velocities_mps[a - 1]
@@ -147,10 +136,5 @@ class OrcaNode(Node):
                 sim.set_agent_max_speed(a, 0.0)
         sim.do_step()
         vel = sim.get_agent_velocity(me)
-        cmd = unicycle_command(state, np.array([vel.x, vel.y]), r, c.heading_gain_per_s,
-                               c.speed_gain_per_s, ctx.now_s, 5.0 / self.rate_hz)
-        self._seq += 1
-        ctx.publish("cmd", VelocityCommand(stamp_s=cmd.stamp_s, v_mps=cmd.v_mps,
-                                           omega_radps=cmd.omega_radps, accel_mps2=cmd.accel_mps2,
-                                           valid_for_s=cmd.valid_for_s, seq=self._seq,
-                                           status=cmd.status))
+        return unicycle_command(state, np.array([vel.x, vel.y]), r, c.heading_gain_per_s,
+                                c.speed_gain_per_s, now_s, 5.0 / c.rate_hz)

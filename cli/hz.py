@@ -15,7 +15,7 @@ from collections import deque
 
 import numpy as np
 
-from common.commands.echo import full_key
+from cli.echo import full_key
 from common.runtime.session import add_zenoh_arguments, open_session
 from common.runtime.tap import Tap
 

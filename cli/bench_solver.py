@@ -108,7 +108,7 @@ def closed_loop(mpcc, scenario, seed: int, steps: int, world: WorldConfig, recor
 
 
 def run(args, kind: str) -> int:
-    from common.sim.scenarios import load_scenario
+    from sim.scenarios import load_scenario
     from services.mpcc.config import load_config
     from services.mpcc.core import Mpcc
     from services.mpcc.solver import OptiIpopt, make_solver

@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from common.config import ConfigError, WorldConfig
-from common.sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
-from common.sim.metrics import ERROR, RunRecord
-from common.sim.scenarios import load_scenario
+from sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
+from sim.metrics import ERROR, RunRecord
+from sim.scenarios import load_scenario
 
 SERVICES = ("robot_bridge", "predictor", "guidance", "mpcc")
 # services each method runs (the predictor is dropped with --oracle-predictions)
@@ -118,7 +118,7 @@ def snapshot_configs(plan: "BenchPlan", folder: str) -> dict:
 
 def make_plan(args) -> BenchPlan:
     """Validate the command line, scenario files and configs (ConfigError names the field)."""
-    from common.sim.lockstep import SimOptions
+    from sim.lockstep import SimOptions
 
     names = [s for s in (args.scenarios or "").split(",") if s.strip()] + list(args.scenario_file)
     if not names:
@@ -157,7 +157,7 @@ def make_plan(args) -> BenchPlan:
             service_configs[service], config_sources[service] = loaded
     skipped = {}
     if "orca" in methods:
-        from common.sim.orca import OrcaConfig, load_pyrvo
+        from services.baselines.orca import OrcaConfig, load_pyrvo
         try:
             load_pyrvo()
             service_configs["orca"] = dataclasses.asdict(OrcaConfig())
@@ -182,8 +182,8 @@ class _Worker:
         self.planners = {}
 
     def run(self, task):
-        from common.sim.lockstep import LockstepSim
-        from common.sim.methods import Planners
+        from sim.lockstep import LockstepSim
+        from sim.methods import Planners
 
         index, method, seed = task
         scenario = self.scenarios[index]
@@ -271,7 +271,7 @@ def _fmt_s(s: float) -> str:
 
 def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
     """Every run of the plan; returns the JSON document (see `--json`)."""
-    from common.sim.metrics import aggregate
+    from sim.metrics import aggregate
 
     tasks = [(i, m, plan.seed + r) for m in plan.methods for i in range(len(plan.scenarios))
              for r in range(plan.runs)]
@@ -367,7 +367,7 @@ def _mean_std(d: dict | None, digits: int = 1) -> str:
 
 def markdown_table(doc: dict) -> str:
     """Our rows beside the paper's Table II: per scenario, the paper's row then ours per method."""
-    from common.sim.paper import METHOD_TITLES, PAPER_RUNS, SCENARIO_TITLES, TABLE_II
+    from sim.paper import METHOD_TITLES, PAPER_RUNS, SCENARIO_TITLES, TABLE_II
 
     cfg = doc["config"]
     lines = [

@@ -6,13 +6,13 @@ import importlib
 import sys
 
 KINDS = {
-    "transport": "common.commands.bench_transport",   # Zenoh one-hop latency between processes
-    "codec": "common.commands.bench_transport",       # encode+decode of messages (same module)
-    "solver": "common.commands.bench_solver",         # MPCC solver vs Opti + ipopt on recorded inputs
-    "guidance": "common.commands.bench_guidance",     # guidance planner stage timings
-    "latency": "common.commands.bench_latency",       # detection -> command, four processes
+    "transport": "cli.bench_transport",   # Zenoh one-hop latency between processes
+    "codec": "cli.bench_transport",       # encode+decode of messages (same module)
+    "solver": "cli.bench_solver",         # MPCC solver vs Opti + ipopt on recorded inputs
+    "guidance": "cli.bench_guidance",     # guidance planner stage timings
+    "latency": "cli.bench_latency",       # detection -> command, four processes
 }
-LOCKSTEP = "common.commands.bench_lockstep"           # --scenarios/--methods/--runs ...
+LOCKSTEP = "cli.bench_lockstep"           # --scenarios/--methods/--runs ...
 
 
 def _kind() -> str | None:

@@ -15,7 +15,7 @@ import numpy as np
 
 from common.config import WorldConfig, to_dict
 from common.messages import PedestrianPredictions, ReferencePath, RobotState
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 
 STAGES = ("obstacles", "goal", "prm", "search", "smoothing", "selection", "total")
 

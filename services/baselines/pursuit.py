@@ -6,15 +6,13 @@ collides with whoever is in the way.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from common import keys
 from common.config import RobotConfig, bounded
 from common.geometry import Polyline
-from common.messages import ReferencePath, RobotState, VelocityCommand
-from common.runtime.node import Input, Node, Output
+from common.messages import RobotState, VelocityCommand
 
 
 @dataclass(frozen=True)
@@ -65,35 +63,3 @@ def carrot_velocity(state: RobotState, path: Polyline, lookahead_m: float, speed
     d = target - p
     n = float(np.linalg.norm(d))
     return np.zeros(2) if n < 1e-9 else d / n * speed_mps
-
-
-class PursuitNode(Node):
-    """Method `straight` (tests only): pure pursuit at the preferred speed, blind to pedestrians."""
-
-    name = "straight"
-
-    def __init__(self, robot: RobotConfig, config: PursuitConfig | None = None):
-        self.config = config or PursuitConfig()
-        self.robot = robot
-        self.rate_hz = self.config.rate_hz
-        self.inputs = (Input("state", keys.ROBOT_STATE, RobotState),
-                       Input("path", keys.PATH_REFERENCE, ReferencePath))
-        self.outputs = (Output("cmd", keys.ROBOT_CMD, VelocityCommand),)
-        self._path_msg: ReferencePath | None = None
-        self._path: Polyline | None = None
-        self._seq = 0
-
-    def reset(self, seed: int | None = None) -> None:
-        self._path_msg, self._path, self._seq = None, None, 0
-
-    def tick(self, ctx) -> None:
-        state, path_msg = ctx.latest("state"), ctx.latest("path")
-        if state is None or path_msg is None:
-            return
-        if path_msg is not self._path_msg:
-            self._path_msg, self._path = path_msg, Polyline(path_msg.waypoints_m)
-        vel = carrot_velocity(state, self._path, self.config.lookahead_m, path_msg.v_ref_mps)
-        cmd = unicycle_command(state, vel, self.robot, self.config.heading_gain_per_s,
-                               self.config.speed_gain_per_s, ctx.now_s, 5.0 / self.rate_hz)
-        self._seq += 1
-        ctx.publish("cmd", replace(cmd, seq=self._seq))

@@ -5,7 +5,7 @@
 
 Starts the services the method needs (guidance: robot_bridge, predictor, guidance, mpcc;
 lmpcc: no guidance planner, as in the lockstep simulation) as separate OS processes
-(`python -m common.cli service NAME ...`, fresh interpreters), Zenoh peers on loopback with no
+(`python -m cli service NAME ...`, fresh interpreters), Zenoh peers on loopback with no
 router: every process listens on its own free port and connects to the others', under a fresh
 namespace, so a running `gmpcc launch` is never disturbed. Rates, service configs and build_node
 options come from the placement (default deploy/local.yaml; its endpoints and namespace are not
@@ -136,7 +136,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     services, as in the lockstep simulation: LMPCC is the MPCC with no guidance service (it then
     follows the reference path). Shared by `gmpcc demo` and
     `gmpcc bench latency`; raises ConfigError naming a bad item."""
-    from common.runtime.orchestra import METHOD_SERVICES, bridge_options
+    from orchestration.mission import METHOD_SERVICES, bridge_options
 
     place = load_placement(placement)
     names = list(METHOD_SERVICES[method])
@@ -192,8 +192,8 @@ def _own_cpu_s() -> float:
 
 def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict:
     """The JSON document of a finished demo run."""
-    from common.runtime.orchestra import TIMED_COMPONENTS
-    from common.sim.metrics import aggregate
+    from orchestration.mission import TIMED_COMPONENTS
+    from sim.metrics import aggregate
 
     rec = mission.record
     metrics = aggregate([rec], {})
@@ -227,7 +227,7 @@ def summary_doc(args, scenario, plan, namespace, mission, wall_s: float) -> dict
 
 
 def run(args: argparse.Namespace) -> int:
-    from common.sim.scenarios import load_scenario
+    from sim.scenarios import load_scenario
 
     t_start = time.monotonic()
     try:
@@ -244,8 +244,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     # zenoh (through the orchestra) only once the arguments are good
-    from common.runtime.orchestra import (Link, OrchestraError, ServiceGroup, fresh_namespace,
-                                          loopback_plan)
+    from common.runtime.client import Client
+    from orchestration.processes import OrchestraError, ServiceGroup, fresh_namespace, loopback_plan
 
     namespace = fresh_namespace("demo")
     keep_logs = args.log_dir is not None
@@ -265,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
     mission = None
     code = EXIT_SERVICES
     try:
-        with Link(group.client_options(listen=(me,)), namespace) as link:
+        with Client(group.client_options(listen=(me,)), namespace) as link:
             try:
                 group.start()
                 say("gmpcc demo: pids " + ", ".join(f"{n} {p}" for n, p in group.pids.items())
@@ -312,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _mission(group, link, scenario, args, world, stop, say):
-    from common.runtime.orchestra import run_mission
+    from orchestration.mission import run_mission
 
     def started(ready_s):
         say(f"gmpcc demo: all services ready after {ready_s:.1f} s; mission started")
@@ -326,7 +326,7 @@ def _mission(group, link, scenario, args, world, stop, say):
 
 
 def _plot(mission, scenario, args, world) -> None:
-    from common.sim.plots import plot_run
+    from sim.plots import plot_run
 
     result = mission.observer.run_result(scenario, args.method, args.seed, mission.record,
                                          plans=mission.plans, road_width_m=scenario.road_width_m)

@@ -17,14 +17,11 @@ import inspect
 from dataclasses import dataclass, field
 
 from common.config import WorldConfig
+from common.registry import MethodUnavailable
 from common.runtime.node import Node
 
 METHODS = ("lmpcc", "guidance", "orca", "straight")
 BENCH_METHODS = ("lmpcc", "guidance", "orca")   # `straight` is a test controller, not a method
-
-
-class MethodUnavailable(RuntimeError):
-    """A method whose implementation (a service or an optional package) is not installed."""
 
 
 def build_service_node(service: str, config_path: str | None, world: WorldConfig, **overrides) -> Node:
@@ -93,10 +90,10 @@ class Planners:
         def service(name):
             return build_service_node(name, paths.get(name), w, **self.overrides.get(name, {}))
         if m == "straight":
-            from common.sim.pursuit import PursuitNode
+            from services.baselines.node import PursuitNode
             return [lambda: PursuitNode(w.robot)]
         if m == "orca":
-            from common.sim.orca import OrcaNode
+            from services.baselines.node import OrcaNode
             return [lambda: OrcaNode(w)]
         if m == "lmpcc":
             # the MPCC follows guidance when it gets some: without a guidance node it is LMPCC

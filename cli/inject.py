@@ -33,7 +33,7 @@ from common import keys
 from common.config import ConfigError
 from common.messages import PedestrianDetections
 from common.runtime.session import SessionOptions, add_zenoh_arguments
-from common.sim.scenarios import load_scenario
+from sim.scenarios import load_scenario
 
 
 def _positive(text: str) -> float:

@@ -204,7 +204,8 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
                                  PedestrianPredictions, RobotState, ServiceDiagnostics,
                                  VelocityCommand)
-    from common.runtime.orchestra import DiagCollector, reference_path_msg, wait_ready
+    from orchestration.diagnostics import DiagCollector
+    from orchestration.mission import reference_path_msg, wait_ready
 
     diag = DiagCollector()
     watch = link.liveliness()
@@ -297,14 +298,15 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
 
 def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path) -> dict:
     """One launch of the services (fresh processes, ports and namespace) and its trials."""
-    from common.runtime.orchestra import Link, ServiceGroup, fresh_namespace, loopback_plan
+    from common.runtime.client import Client
+    from orchestration.processes import ServiceGroup, fresh_namespace, loopback_plan
 
     namespace = fresh_namespace("lat")
     specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
                               options=plan["options"], factories=plan["factories"],
                               world=args.world)
     group = ServiceGroup(specs, namespace, log_dir)
-    with Link(group.client_options(listen=(me,)), namespace) as link:
+    with Client(group.client_options(listen=(me,)), namespace) as link:
         try:
             group.start()
             res = measure(group, link, scenario, args.seed, trials=args.trials,
@@ -334,9 +336,9 @@ def _service_rows(services: dict, names: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace, kind: str = "latency") -> int:
-    from common.commands.demo import plan_services, timing_table
-    from common.runtime.orchestra import OrchestraError
-    from common.sim.scenarios import load_scenario
+    from cli.demo import plan_services, timing_table
+    from orchestration.processes import OrchestraError
+    from sim.scenarios import load_scenario
 
     try:
         if args.trials < 1 or not args.interval > 0 or args.launches < 1:

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import ConfigError, bounded, load, load_yaml
+from common.config import DEFAULT_ROAD_M, ConfigError, bounded, load, load_yaml
+from common.geometry import Polyline
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ class Scenario:
     """A scenario file's contents (EXPERIMENTS.md, 'Scenario files')."""
 
     name: str
-    reference_path: list[tuple[float, float]] = field(default_factory=lambda: [(0.0, 0.0), (25.0, 0.0)])
+    reference_path: list[tuple[float, float]] = field(default_factory=lambda: list(DEFAULT_ROAD_M))
     road_width_m: float = bounded(6.0, 0.1, 100.0)
     time_limit_s: float = bounded(30.0, 0.1, 3600.0)
     pedestrians: list[FixedPedestrian] = field(default_factory=list)
@@ -66,6 +67,14 @@ class Scenario:
     @property
     def waypoints_m(self) -> np.ndarray:
         return np.asarray(self.reference_path, dtype=float)
+
+    def start_pose(self) -> tuple[float, float, float]:
+        """Where the robot starts a run (x_m, y_m, heading_rad): at the path's start, heading
+        along it (EXPERIMENTS.md: (0, 0), heading 0), at rest."""
+        path = Polyline(self.waypoints_m)
+        tangent = path.tangent(0.0)
+        return (float(path.points_m[0][0]), float(path.points_m[0][1]),
+                float(np.arctan2(tangent[1], tangent[0])))
 
     def instantiate(self, seed: int) -> "PedestrianSet":
         """Draw run `seed`'s pedestrians: jittered fixed ones, then the random ones."""

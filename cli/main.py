@@ -1,4 +1,4 @@
-"""`gmpcc` command line: one sub-command per module in `common.commands`.
+"""`gmpcc` command line: one sub-command per module in `cli`.
 
 Each command module defines `add_arguments(parser)` and `run(args) -> int` (the exit code);
 modules are imported only when their command runs, so `gmpcc echo` does not load CasADi.
@@ -10,16 +10,16 @@ import importlib
 import sys
 
 COMMANDS = {
-    "demo": ("common.commands.demo", "run the whole planner as four processes on one scenario"),
-    "launch": ("common.commands.launch", "start the services a placement puts on this host"),
-    "service": ("common.commands.service", "run one service in this process"),
-    "router": ("common.commands.router", "run a Zenoh router (a Python session in router mode)"),
-    "inject": ("common.commands.inject", "simulate a scenario's pedestrians, publish detections"),
-    "monitor": ("common.commands.monitor", "live table of every service's health and timing"),
-    "echo": ("common.commands.echo", "decode and print the messages on a key"),
-    "hz": ("common.commands.hz", "print the message rate on a key"),
-    "bench": ("common.commands.bench", "benchmarks: lockstep runs (default), transport, solver"),
-    "plot": ("common.commands.plot", "draw recorded runs and the guidance state-time view"),
+    "demo": ("cli.demo", "run the whole planner as four processes on one scenario"),
+    "launch": ("cli.launch", "start the services a placement puts on this host"),
+    "service": ("cli.service", "run one service in this process"),
+    "router": ("cli.router", "run a Zenoh router (a Python session in router mode)"),
+    "inject": ("cli.inject", "simulate a scenario's pedestrians, publish detections"),
+    "monitor": ("cli.monitor", "live table of every service's health and timing"),
+    "echo": ("cli.echo", "decode and print the messages on a key"),
+    "hz": ("cli.hz", "print the message rate on a key"),
+    "bench": ("cli.bench", "benchmarks: lockstep runs (default), transport, solver"),
+    "plot": ("cli.plot", "draw recorded runs and the guidance state-time view"),
 }
 
 

@@ -1,5 +1,5 @@
 """`gmpcc launch deploy/FILE.yaml [--host NAME]`: start the services a placement puts on this
-host, each as its own OS process (`python -m common.cli service NAME --placement FILE`: a fresh
+host, each as its own OS process (`python -m cli service NAME --placement FILE`: a fresh
 interpreter, never a fork), and stop them all by PID on Ctrl-C / SIGTERM.
 
 Each child is told the launcher's PID and stops by itself if the launcher disappears (even by
@@ -35,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def service_command(placement_path: str, name: str, namespace: str | None) -> list[str]:
     """The command line that runs one placed service (the placement supplies everything)."""
-    cmd = [sys.executable, "-m", "common.cli", "service", name, "--placement", placement_path,
+    cmd = [sys.executable, "-m", "cli", "service", name, "--placement", placement_path,
            "--parent-pid", str(os.getpid())]
     if namespace is not None:
         cmd += ["--ns", namespace]

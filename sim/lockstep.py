@@ -38,9 +38,13 @@ from common.config import WorldConfig, bounded
 from common.geometry import Polyline
 from common.messages import PedestrianDetections, PedestrianPredictions
 from common.runtime.node import Bus, BusContext, Node
-from common.sim.methods import Planners, build_service_node
-from common.sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
-from common.sim.scenarios import Scenario
+from services.robot_bridge.config import load_config as load_bridge_config
+from services.robot_bridge.driver import SimDriver
+from services.robot_bridge.node import RobotBridgeNode
+from services.robot_bridge.sim_robot import SimulatedRobot
+from sim.methods import Planners, build_service_node
+from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
+from sim.scenarios import Scenario
 
 # Nodes whose tick time is not a planner's compute time (the bridge only integrates the robot).
 _NOT_TIMED = ("robot_bridge",)
@@ -127,18 +131,18 @@ class LockstepSim:
     def _bridge_and_predictor(self) -> list[Node]:
         """A fresh robot bridge (robot at the path's start, heading along it, at rest;
         EXPERIMENTS.md: (0, 0), heading 0) and a fresh predictor, unless the oracle predicts."""
-        p0 = self.path.points_m[0]
-        tangent = self.path.tangent(0.0)
-        bridge = build_service_node(
-            "robot_bridge", self.config_paths.get("robot_bridge"), self.world,
+        x_m, y_m, heading_rad = self.scenario.start_pose()
+        config = load_bridge_config(
+            self.config_paths.get("robot_bridge"),
             reference_path=[tuple(map(float, p)) for p in self.scenario.waypoints_m],
             road_width_m=float(self.scenario.road_width_m), v_ref_mps=float(self.world.v_ref_mps),
-            start_x_m=float(p0[0]), start_y_m=float(p0[1]),
-            start_heading_rad=float(np.arctan2(tangent[1], tangent[0])), start_v_mps=0.0,
             # the bridge announces the mission here: it publishes the path, nothing to wait for
             publish_path=True, hold_until_path=False,
             **self.overrides.get("robot_bridge", {}))
-        nodes = [bridge]
+        # the simulation owns the simulated robot (the truth it judges) and hands it to the bridge
+        self.robot = SimulatedRobot(self.world.robot, x_m, y_m, heading_rad, 0.0,
+                                    max_substep_s=config.max_substep_s)
+        nodes = [RobotBridgeNode(config, self.world, SimDriver(self.robot))]
         if not self.options.oracle_predictions:
             nodes.append(build_service_node("predictor", self.config_paths.get("predictor"),
                                             self.world, **self.overrides.get("predictor", {})))
@@ -168,7 +172,7 @@ class LockstepSim:
         self._own = self._bridge_and_predictor()
         nodes = self._own + list(self.planners.nodes)
         self.contexts = {n.name: BusContext(n, bus) for n in nodes}
-        robot = _sim_robot(nodes[0])
+        robot = self.robot
 
         rates = [n.rate_hz for n in nodes]
         rates.append(opt.oracle_rate_hz if opt.oracle_predictions else opt.detection_rate_hz)
@@ -262,19 +266,6 @@ class LockstepSim:
             stamp_s=t, dt_s=opt.oracle_dt_s, radius_m=float(self.world.pedestrian_radius_m),
             ids=ids, positions_m=pos, velocities_mps=peds.velocities_mps.copy(),
             covariances_m2=np.zeros((n, k, 2, 2)))
-
-
-def _sim_robot(bridge: Node):
-    """The `SimulatedRobot` inside the robot bridge node (the truth of the simulation)."""
-    for attr in ("sim", "robot_sim", "simulated_robot"):
-        obj = getattr(bridge, attr, None)
-        if obj is not None and hasattr(obj, "step") and hasattr(obj, "state"):
-            return obj
-    driver = getattr(bridge, "driver", None)
-    sim = getattr(driver, "sim", None)
-    if sim is not None:
-        return sim
-    raise RuntimeError("the robot bridge node has no simulated robot (expected node.driver.sim)")
 
 
 def run_once(scenario: Scenario, method: str, seed: int, *, world: WorldConfig | None = None,
