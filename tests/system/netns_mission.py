@@ -11,7 +11,7 @@ would), because the test process itself sits in the host's namespace and cannot 
 - then t0 = now: it publishes the reference path at t0 and every --path-period-s (republished,
   so a restarted planner gets it again), and from t0 the scenario's pedestrians as detections
   (`PedestrianSet.detect(t - t0)`, ids given) at --detect-rate-hz. The robot bridge is started
-  with `orchestra.bridge_options` (hold_until_path): it holds the robot at rest until that
+  with `orchestration.mission.bridge_options` (hold_until_path): it holds the robot at rest until that
   path arrives, so the robot cannot drive before the pedestrians walk;
 - it records one JSON object per line on stdout, with this process's receive time `rx` (wall
   clock: on one machine the same clock every service stamps with):
@@ -48,7 +48,7 @@ from common.runtime.session import SessionOptions, add_zenoh_arguments
 from sim.scenarios import load_scenario
 
 LOOP_PERIOD_S = 0.01   # the recorder's poll period: well below the 20 ms of robot/state
-# inputs whose traffic proves the links before t0 (as orchestra.READY_INPUTS: not predictions,
+# inputs whose traffic proves the links before t0 (as orchestration.mission.READY_INPUTS: not predictions,
 # which need detections)
 READY_INPUTS = {"guidance": ("state",), "mpcc": ("state",)}
 

@@ -157,7 +157,7 @@ class SplitRun:
     """One run of a scenario with the robot/laptop split (see the module docstring).
 
     `options` are per-service `--set` overrides on top of the placement's; the robot bridge also
-    gets `orchestra.bridge_options(scenario)` (held at rest until the mission's path at t0).
+    gets `orchestration.mission.bridge_options(scenario)` (held at rest until the mission's path at t0).
     """
 
     def __init__(self, log_dir: Path, scenario: str = "headon-2", seed: int = 0,
@@ -297,7 +297,7 @@ class SplitRun:
         return self.robot_x() > self.path_end_x_m
 
     def observer(self) -> RunObserver:
-        """The run judged so far (orchestra.RunObserver: success, collisions, clearance at every
+        """The run judged so far (sim.judge.RunObserver: success, collisions, clearance at every
         state and in between, against the true pedestrians at t - t0)."""
         obs = RunObserver(self.peds, self.scenario.waypoints_m, self.log.t0,
                           self.scenario.time_limit_s, self.world)
