@@ -87,7 +87,7 @@ class MpccConfig:
     uncertainty_margin_max_m: float = bounded(0.15, 0.0, 2.0)
     collision_tolerance_m: float = bounded(0.0, 0.0, 1.0)     # check: refuse a plan closer than r + r_obs - this
     # braking plan at rest turns in place away from a pedestrian predicted within r + r_obs + this
-    # of the stop position (0: never turns); see Mpcc._braking
+    # of the stop position (0: never turns); see services/mpcc/braking.py
     turn_in_place_range_m: float = bounded(0.5, 0.0, 10.0)
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
     init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID

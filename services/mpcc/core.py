@@ -15,10 +15,10 @@
   `max_pedestrians` pedestrians by predicted distance; unused slots are dummies (A = 0).
 - Road: n_k^T p_k within +-(road_width/2 - r) of the reference path, linearised at pbar_k.
 - Safety: a failed solve, a non-finite or infeasible plan is never sent; the robot brakes along
-  the last feasible plan (curvature kept, deceleration `robot.brake_accel_mps2`). Predictions older
-  than `predictions_max_age_s`, lost after having been present, or never received (with
-  `predictions_required`, the default: a predictor or detector not up yet is not an empty road)
-  cap the speed at `unknown_speed_mps`. A predictions message with no pedestrians from a live
+  the last feasible plan (curvature kept, deceleration `robot.brake_accel_mps2`; braking.py).
+  Predictions older than `predictions_max_age_s`, lost after having been present, or never
+  received (with `predictions_required`, the default: a predictor or detector not up yet is not
+  an empty road) cap the speed at `unknown_speed_mps`. A predictions message with no pedestrians from a live
   predictor is an empty road.
 """
 from __future__ import annotations
@@ -34,9 +34,10 @@ from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
+from services.mpcc.braking import Braking, LastPlan
 from services.mpcc.config import MpccConfig
 from services.mpcc.model import NX, PathWindow, Rollout, project_points
-from services.mpcc.solver import NU, OcpProblem, make_solver
+from services.mpcc.solver import OcpProblem, make_solver
 
 _ABSURD = 1e4  # a warm-start value beyond this (m, rad, m/s) is garbage: re-initialise
 
@@ -54,10 +55,33 @@ class MpccResult:
 
 
 @dataclass
-class _LastPlan:
-    stamp_s: float
-    states: np.ndarray   # (N+1, 5)
-    inputs: np.ndarray   # (N, 2)
+class _Motion:
+    """What one update sends: plan states (N+1, 5), inputs (N, 2) [m/s^2, rad/s], the command's
+    acceleration [m/s^2], and the outcome."""
+
+    status: str
+    method: str
+    guidance_id: int
+    states: np.ndarray
+    inputs: np.ndarray
+    accel_mps2: float
+    solve_ms: float = 0.0
+
+
+@dataclass
+class _Brake:
+    """No plan to send: brake for `reason` from x0 (None: no usable state) among `peds`."""
+
+    reason: str
+    method: str
+    guidance_id: int
+    x0: np.ndarray | None
+    peds: np.ndarray | None = None
+
+
+def _measured(state: RobotState) -> np.ndarray:
+    """The robot's state [p_x, p_y, psi, v, s] with progress s = 0."""
+    return np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
 
 
 class Mpcc:
@@ -73,6 +97,7 @@ class Mpcc:
         self.layout = self.problem.L
         self.solver = make_solver(self.problem, config)
         self._roll = Rollout(self.N, self.h)
+        self._braking = Braking(config, world, self._roll)
         self._ref_cache: tuple | None = None
         self.reset()
 
@@ -81,20 +106,16 @@ class Mpcc:
         """Forget everything of the previous run (warm start, last plan, guidance, predictions)."""
         self._warm: np.ndarray | None = None     # previous solution w (solver layout)
         self._warm_stamp: float | None = None
-        self._last_plan: _LastPlan | None = None
+        self._last_plan: LastPlan | None = None
         self._guidance_id: int | None = None
         self._last_guidance: GuidanceTrajectories | None = None   # last one with a selection
-        self._had_predictions = False
         self._last_predictions: PedestrianPredictions | None = None
         self._seq = 0
 
     def set_warm_start(self, states: np.ndarray, inputs: np.ndarray, stamp_s: float) -> None:
         """Impose a warm start (states (N+1, 5), inputs (N, 2 or 4)): for tests and tools.
         Garbage (NaN, huge values) is accepted here and handled by `step`."""
-        inputs = np.asarray(inputs, float)
-        if inputs.shape[1] == 2:
-            inputs = np.hstack([inputs, np.zeros((inputs.shape[0], NU - 2))])
-        self._warm = self.layout.join(np.asarray(states, float), inputs)
+        self._warm = self.layout.join(np.asarray(states, float), np.asarray(inputs, float))
         self._warm_stamp = float(stamp_s)
 
     # ------------------------------------------------------------------ the update
@@ -103,35 +124,42 @@ class Mpcc:
         """One update at time now_s [s]: the command (first step of the plan, or braking), the plan
         and the outcome. Never raises: an unexpected error brakes with status braking:internal-error."""
         t0 = time.perf_counter()
+        extra: dict = {}
         try:
-            result = self._step(state, predictions, path, guidance, now_s, t0)
+            result = self._step(state, predictions, path, guidance, now_s, extra)
         except Exception as exc:  # noqa: BLE001 - the control loop must always get a command
             self._warm = None
-            x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
-            res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "internal-error", "lmpcc", -1)
-            result = self._finish(res, t0, {"error": f"{type(exc).__name__}: {exc}"[:200]})
+            extra = {"error": f"{type(exc).__name__}: {exc}"[:200]}
+            result = self._send(self._brake(_Brake("internal-error", "lmpcc", -1, _measured(state)), now_s),
+                                now_s)
+        result = self._finish(result, t0, extra)
         if predictions is not None and math.isfinite(predictions.stamp_s):
             result.plan = dataclasses.replace(result.plan,
                                               predictions_stamp_s=float(predictions.stamp_s))
         return result
 
-    def _step(self, state, predictions, path, guidance, now_s, t0) -> MpccResult:
+    def _step(self, state, predictions, path, guidance, now_s, extra: dict) -> MpccResult:
+        """The plan, or the braking plan when there is none to send: the one exit of an update."""
+        motion = self._plan(state, predictions, path, guidance, now_s, extra)
+        if isinstance(motion, _Brake):
+            motion = self._brake(motion, now_s)
+        return self._send(motion, now_s)
+
+    def _plan(self, state, predictions, path, guidance, now_s, extra: dict) -> _Motion | _Brake:
+        """Solve and check one plan (diagnostics into `extra`); _Brake when it cannot be sent."""
         c, N, h = self.config, self.N, self.h
-        extra: dict = {}
         try:
             ref = self._reference(path)
         except ValueError:   # fewer than two distinct waypoints: nothing to follow
-            x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
-            res = self._braking(x0 if np.all(np.isfinite(x0)) else None, now_s, "bad-path", "lmpcc", -1)
-            return self._finish(res, t0, extra)
+            return _Brake("bad-path", "lmpcc", -1, _measured(state))
         # ---------------- method: guidance if usable
         method, g_path, g_speed, g_id = "lmpcc", None, None, -1
         g_age = -1.0
         # an iteration that found no trajectory (count 0) does not end the guidance: the last
         # selected trajectory is followed until it is older than guidance_max_age_s (the paper's
         # rule). Why: in a crowd the planner finds none for one or two iterations while passing
-        # close to a pedestrian, and switching to the reference path there (measured in
-        # random-16) turned the robot back towards the pedestrians.
+        # close to a pedestrian, and switching to the reference path there turned the robot back
+        # towards the pedestrians (services/mpcc/README.md).
         if guidance is not None and 0 <= guidance.selected < guidance.count:
             self._last_guidance = guidance
         guidance = self._last_guidance
@@ -140,7 +168,7 @@ class Mpcc:
             usable = (0 <= guidance.selected < guidance.count and g_age <= c.guidance_max_age_s
                       and g_age >= -1.0)
             if usable:
-                g_path, g_speed, g_times = self._guidance_path(guidance, now_s)
+                g_path, g_speed = self._guidance_path(guidance, now_s)
                 if g_path is not None:
                     method = "guidance"
                     g_id = int(guidance.ids[guidance.selected])
@@ -151,7 +179,7 @@ class Mpcc:
         extra["peds_unknown"] = unknown
         x_meas = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps], float)
         if not np.all(np.isfinite(x_meas)):
-            return self._finish(self._braking(None, now_s, "bad-state", method, g_id), t0, extra)
+            return _Brake("bad-state", method, g_id, None)
         # ---------------- contouring path and the robot's progress on it
         cpath = g_path if method == "guidance" else ref
         s0 = float(cpath.project(x_meas[:2]))
@@ -161,18 +189,11 @@ class Mpcc:
                                        g_speed, path.v_ref_mps)
         self._guidance_id = g_id if method == "guidance" else None
         extra["init"] = init
-        states0, inputs0 = self.layout.split(w0)
+        states0, _ = self.layout.split(w0)
         x0 = states0[0].copy()
         # ---------------- parameters
-        p = np.zeros(self.layout.np)
-        S = self.layout.p_slices
         wts = c.weights
-        p[S["weights"]] = [wts.contour_guidance if method == "guidance" else wts.contour,
-                           wts.lag, wts.velocity, wts.acceleration, wts.angular_velocity]
         win = PathWindow(cpath, s0, c.spline.segments, c.spline.segment_length_m, c.spline.back_m)
-        p[S["s_start"]] = win.s_start_m
-        p[S["knots_p"]] = win.knots_p.ravel()  # [x0, y0, x1, y1, ...]: reshape(2, M+1).T in CasADi
-        p[S["knots_t"]] = win.knots_t.ravel()
         times = now_s + h * np.arange(N + 1)
         if method == "guidance":
             v_ref = g_speed(times)
@@ -182,17 +203,18 @@ class Mpcc:
         if unknown:
             v_cap = min(v_cap, c.unknown_speed_mps)
             v_ref = np.minimum(v_ref, c.unknown_speed_mps)
-        p[S["v_ref"]] = v_ref
         pbar = states0[1:, :2]                                     # shifted previous plan, k = 1..N
         _, foot, tang = project_points(ref, pbar)
         nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
         half = 0.5 * float(path.road_width_m) - self.robot.radius_m
         centre = np.einsum("kd,kd->k", nrm, foot)
-        p[S["road_n"]] = nrm.ravel()
-        p[S["road_lo"]] = centre - half
-        p[S["road_hi"]] = centre + half
-        used = self._collision_params(p, peds, peds_margin, ped_r, pbar, x0)
+        ped_a, ped_b, used = self._collision_params(peds, peds_margin, ped_r, pbar, x0)
         extra["n_peds"] = int(used)
+        p = self.layout.pack(
+            weights=[wts.contour_guidance if method == "guidance" else wts.contour,
+                     wts.lag, wts.velocity, wts.acceleration, wts.angular_velocity],
+            s_start_m=win.s_start_m, knots_p_m=win.knots_p, knots_t=win.knots_t, v_ref_mps=v_ref,
+            road_n=nrm, road_lo_m=centre - half, road_hi_m=centre + half, ped_a=ped_a, ped_b=ped_b)
         kk = np.arange(N + 1)
         v0 = x0[3]
         v_lo = np.minimum(self.robot.v_min_mps, v0 + self.robot.accel_max_mps2 * h * kk)
@@ -205,7 +227,7 @@ class Mpcc:
         extra["solver_status"] = out.status
         if not out.ok:
             self._warm = None
-            return self._finish(self._braking(x0, now_s, out.status, method, g_id, peds), t0, extra)
+            return _Brake(out.status, method, g_id, x0, peds)
         # ---------------- check: roll the inputs out through the model, test the clearance;
         # a refused plan gets up to `max_extra_iterations` more Gauss-Newton steps (the
         # linearisation error of one real-time iteration is what usually refuses it)
@@ -225,31 +247,41 @@ class Mpcc:
             extra["min_predicted_clearance_m"] = float(-np.max(viol))
         if status == "non-finite":
             self._warm = None
-            return self._finish(self._braking(x0, now_s, "non-finite", method, g_id, peds), t0, extra)
+            return _Brake("non-finite", method, g_id, x0, peds)
         if status == "violates":
             # Infeasible plan: brake, unless braking violates the margin even more (a pedestrian
             # walking into the robot): then the plan that gets least close is the escape.
-            seq = self._seq
-            brake = self._braking(x0, now_s, "infeasible", method, g_id, peds)
-            b_viol = self._violation(brake.plan.states, peds, ped_r)
+            brake = self._brake(_Brake("infeasible", method, g_id, x0, peds), now_s)
+            b_viol = self._violation(brake.states, peds, ped_r)
             self._warm = out.w.copy()   # the iterate is the best linearisation point for the next update
             self._warm_stamp = now_s
             if b_viol is None or np.max(viol[1:]) >= np.max(b_viol[1:]) - c.collision_tolerance_m:
-                return self._finish(brake, t0, extra)
-            self._seq = seq
+                return brake
             status = "escape"
         if out.status == "qp-max-iter":
             extra["qp_note"] = "qp-max-iter"
         self._warm = out.w.copy()
         self._warm_stamp = now_s
-        self._last_plan = _LastPlan(now_s, plan_states, u)
+        self._last_plan = LastPlan(now_s, plan_states, u)
+        return _Motion(status, method, g_id, plan_states, u, float(u[0, 0]), out.solve_ms)
+
+    def _brake(self, stop: _Brake, now_s: float) -> _Motion:
+        """The braking motion along the last sent plan (braking.py), status braking:<reason>."""
+        b = self._braking.plan(stop.x0, now_s, self._last_plan, stop.peds)
+        return _Motion(f"braking:{stop.reason}", stop.method, stop.guidance_id, b.states, b.inputs,
+                       b.accel_mps2)
+
+    def _send(self, motion: _Motion, now_s: float) -> MpccResult:
+        """The command (the motion's first step, next sequence number) and the plan message."""
         self._seq += 1
-        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(plan_states[1, 3]), omega_radps=float(u[0, 1]),
-                              accel_mps2=float(u[0, 0]), valid_for_s=c.command_valid_for_s, seq=self._seq,
-                              status=status)
-        plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=plan_states,
-                        inputs=u, guidance_id=g_id, solve_ms=out.solve_ms)
-        return self._finish(MpccResult(cmd, plan, status, method, 0.0), t0, extra)
+        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(motion.states[1, 3]),
+                              omega_radps=float(motion.inputs[0, 1]), accel_mps2=motion.accel_mps2,
+                              valid_for_s=self.config.command_valid_for_s, seq=self._seq,
+                              status=motion.status)
+        plan = MpccPlan(stamp_s=now_s, dt_s=self.h, method=motion.method, status=motion.status,
+                        states=motion.states, inputs=motion.inputs, guidance_id=motion.guidance_id,
+                        solve_ms=motion.solve_ms)
+        return MpccResult(cmd, plan, motion.status, motion.method, 0.0)
 
     # ------------------------------------------------------------------ helpers
     def _violation(self, states: np.ndarray, peds, ped_r: float):
@@ -282,7 +314,7 @@ class Mpcc:
 
     def _finish(self, result: MpccResult, t0: float, extra: dict) -> MpccResult:
         result.compute_ms = (time.perf_counter() - t0) * 1e3
-        result.extra = {**extra, **result.extra, "method": result.method, "status": result.status,
+        result.extra = {**extra, "method": result.method, "status": result.status,
                         "compute_ms": result.compute_ms}
         return result
 
@@ -293,39 +325,37 @@ class Mpcc:
         return self._ref_cache[1]
 
     def _guidance_path(self, g: GuidanceTrajectories, now_s: float):
-        """The selected guidance trajectory from now on as a polyline, and its speed vs time."""
+        """The selected guidance trajectory from now on as a polyline, and its speed [m/s] vs time [s]."""
         pos = g.positions_m[g.selected]
         vel = g.velocities_mps[g.selected]
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))) or pos.shape[0] < 2:
-            return None, None, None
+            return None, None
         t = g.stamp_s + g.dt_s * np.arange(pos.shape[0])
         j0 = int(np.clip(math.floor((now_s - g.stamp_s) / g.dt_s), 0, pos.shape[0] - 2))
         try:
             poly = Polyline(pos[j0:])
         except ValueError:
-            return None, None, None     # a standing guidance: no path to contour
+            return None, None     # a standing guidance: no path to contour
         if poly.length_m < 0.05:
-            return None, None, None
+            return None, None
         speed = np.linalg.norm(vel, axis=1)
 
         def speed_at(times):
             return np.interp(times, t, speed)   # held at the ends
 
-        return poly, speed_at, t
+        return poly, speed_at
 
     def _pedestrians(self, pred: PedestrianPredictions | None, now_s: float):
         """Predicted positions (n, N+1, 2) at now + k h, their uncertainty margins (n, N+1) [m],
         radius, unknown flag, age.
 
         The margin is `uncertainty_sigmas` standard deviations of the prediction along its most
-        uncertain axis (capped at `uncertainty_margin_max_m`): with the Kalman predictor's
-        predictions (detection noise 0.05 m) the bare 2 cm margin let the robot overlap
-        pedestrians by 2-16 mm in 9 of 200 random-4 LMPCC runs; with oracle predictions the same
-        runs kept 18-19 mm (measured).
+        uncertain axis (capped at `uncertainty_margin_max_m`): with noisy detections the Kalman
+        predictor's predictions are off by more than the bare safety margin, which let the robot
+        overlap pedestrians that exact predictions kept clear of (services/mpcc/README.md).
         """
         c = self.config
         if pred is not None:
-            self._had_predictions = True
             self._last_predictions = pred
         pred = self._last_predictions
         if pred is None:   # never received: unknown unless the caller has no predictor at all
@@ -341,10 +371,11 @@ class Mpcc:
         ok = np.all(np.isfinite(pos.reshape(pos.shape[0], -1)), axis=1) & np.all(np.isfinite(margin), axis=1)
         return pos[ok], margin[ok], radius, unknown, age
 
-    def _collision_params(self, p, peds, peds_margin, ped_r, pbar, x0) -> int:
-        """Fill A, b of Eq. (4) per stage for the nearest pedestrians; dummies elsewhere.
-        The distance kept is r + r_obs + safety_margin_m + the prediction's uncertainty margin."""
-        L, S = self.layout, self.layout.p_slices
+    def _collision_params(self, peds, peds_margin, ped_r, pbar, x0):
+        """A (N, n_peds, 2) and b (N, n_peds) of Eq. (4) per stage for the nearest pedestrians,
+        dummies elsewhere, and how many pedestrians are used. The distance kept [m] is
+        r + r_obs + safety_margin_m + the prediction's uncertainty margin."""
+        L = self.layout
         n_slots, N = L.n_peds, self.N
         a = np.zeros((N, n_slots, 2))
         b = np.ones((N, n_slots))
@@ -376,9 +407,7 @@ class Mpcc:
                 bb = np.einsum("mkd,mkd->mk", A, o) - d              # A^T (o - A d) = A^T o - d
                 a[:, :used, :] = np.transpose(A, (1, 0, 2))
                 b[:, :used] = bb.T
-        p[S["ped_a"]] = a.ravel()
-        p[S["ped_b"]] = b.ravel()
-        return used
+        return a, b, used
 
     def _initial_guess(self, x_meas, s0, now_s, cpath, method, new_guidance, g_speed, v_ref):
         """w0: the shifted previous solution, or (new guidance ID) the guidance trajectory, or a
@@ -401,8 +430,7 @@ class Mpcc:
                 states = states.copy()
                 states[:, 4] = s0 + (states[:, 4] - states[0, 4])
                 states[0, :4] = [x_meas[0], x_meas[1], psi, x_meas[3]]
-                inputs[:, 2:] = 0.0
-                return L.join(states, inputs), "shifted"
+                return L.join(states, inputs[:, :2]), "shifted"   # slacks start at zero
             init = "reset-garbage" if not (np.all(np.isfinite(w)) and np.all(np.abs(w) < _ABSURD)) else "cold"
         else:
             init = "cold"
@@ -429,7 +457,7 @@ class Mpcc:
         psi = psi + 2 * math.pi * round((x_meas[2] - psi[0]) / (2 * math.pi))
         states = np.column_stack([pos, psi, v, s])
         states[0, :4] = x_meas
-        inputs = np.zeros((N, NU))
+        inputs = np.zeros((N, 2))
         inputs[:, 0] = np.diff(v) / h
         inputs[:, 1] = np.clip(np.diff(states[:, 2]) / h, -r.omega_max_radps, r.omega_max_radps)
         return self.layout.join(states, inputs)
@@ -448,85 +476,7 @@ class Mpcc:
         s = s0 + np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
         states = np.column_stack([pos, psi, v, s])
         states[0, :4] = x_meas
-        inputs = np.zeros((N, NU))
+        inputs = np.zeros((N, 2))
         inputs[:, 0] = np.clip(np.diff(v) / h, r.accel_min_mps2, r.accel_max_mps2)
         inputs[:, 1] = np.clip(np.diff(psi) / h, -r.omega_max_radps, r.omega_max_radps)
         return self.layout.join(states, inputs)
-
-    def _escape_heading(self, x0: np.ndarray, v0: float, peds) -> float | None:
-        """The heading [rad] that points away from the path of the pedestrian predicted to come
-        closest to where braking stops the robot, or None when none comes within
-        r + r_obs + `turn_in_place_range_m`.
-
-        The direction is from that pedestrian's closest predicted point to the stop position:
-        perpendicular to its path for one walking past (the side to leave by); for one walking
-        straight at the stop position, the perpendicular of its velocity nearer the heading."""
-        if peds is None or peds.shape[0] == 0:
-            return None
-        r = self.robot
-        d_stop = v0 * v0 / (2.0 * -r.brake_accel_mps2)
-        p_stop = x0[:2] + d_stop * np.array([math.cos(x0[2]), math.sin(x0[2])])
-        rel = p_stop[None, None, :] - peds                               # (n, N+1, 2)
-        dist = np.linalg.norm(rel, axis=2)
-        j, k = np.unravel_index(int(np.argmin(dist)), dist.shape)
-        if dist[j, k] > r.radius_m + self.world.pedestrian_radius_m + self.config.turn_in_place_range_m:
-            return None
-        away = rel[j, k]
-        if np.linalg.norm(away) < 1e-3:
-            vel = peds[j, min(k + 1, peds.shape[1] - 1)] - peds[j, max(k - 1, 0)]
-            away = np.array([-vel[1], vel[0]])
-            if np.dot(away, [math.cos(x0[2]), math.sin(x0[2])]) < 0:
-                away = -away
-        return math.atan2(away[1], away[0])
-
-    def _braking(self, x0, now_s, reason, method, g_id, peds=None) -> MpccResult:
-        """Brake along the last feasible plan: keep its curvature, decelerate at brake_accel.
-
-        Once at rest, turn in place towards `_escape_heading` when a pedestrian is predicted to
-        come close: a disc turning in place covers no new ground, and a unicycle that already
-        faces away can leave a pedestrian's path as soon as a plan allows it. Why: a robot braked
-        to a standstill beside a pedestrian's path (the 3 s link cut in head-on-2) had to turn
-        first (1 rad/s) when the pedestrian was already close (docs/faults.md, fault 4)."""
-        N, h, r = self.N, self.h, self.robot
-        status = f"braking:{reason}"
-        if x0 is None or not np.all(np.isfinite(x0)):
-            v0 = 0.0
-            states = np.zeros((N + 1, NX))
-            inputs = np.zeros((N, 2))
-            cmd = VelocityCommand(stamp_s=now_s, v_mps=0.0, omega_radps=0.0, accel_mps2=float(r.brake_accel_mps2),
-                                  valid_for_s=self.config.command_valid_for_s, seq=self._seq + 1, status=status)
-            self._seq += 1
-            plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=states, inputs=inputs,
-                            guidance_id=g_id, solve_ms=0.0)
-            return MpccResult(cmd, plan, status, method, 0.0)
-        v0 = max(float(x0[3]), 0.0)
-        last = self._last_plan
-        inputs = np.zeros((N, 2))
-        v = v0
-        psi = float(x0[2])
-        escape = self._escape_heading(x0, v0, peds) if self.config.turn_in_place_range_m > 0 else None
-        for k in range(N):
-            a = max(r.brake_accel_mps2, -v / h)
-            omega = 0.0
-            if escape is not None and v <= 1e-9:
-                err = math.remainder(escape - psi, 2.0 * math.pi)
-                omega = float(np.clip(err / h, -r.omega_max_radps, r.omega_max_radps))
-            elif last is not None:
-                j = int(round((now_s + k * h - last.stamp_s) / h))
-                if 0 <= j < last.inputs.shape[0]:
-                    vj = max(float(last.states[j, 3]), 0.1)
-                    kappa = float(last.inputs[j, 1]) / vj
-                    omega = float(np.clip(kappa * v, -r.omega_max_radps, r.omega_max_radps))
-            inputs[k] = [a, omega]
-            psi += omega * h
-            v = max(v + a * h, 0.0)
-        x_start = np.array([x0[0], x0[1], x0[2], v0, x0[4]])
-        states = self._roll(x_start, inputs)
-        states[:, 3] = np.maximum(states[:, 3], 0.0)
-        self._seq += 1
-        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(states[1, 3]), omega_radps=float(inputs[0, 1]),
-                              accel_mps2=float(inputs[0, 0]), valid_for_s=self.config.command_valid_for_s,
-                              seq=self._seq, status=status)
-        plan = MpccPlan(stamp_s=now_s, dt_s=h, method=method, status=status, states=states, inputs=inputs,
-                        guidance_id=g_id, solve_ms=0.0)
-        return MpccResult(cmd, plan, status, method, 0.0)

@@ -82,12 +82,36 @@ class Layout:
         return states, st[:, NX:].copy()
 
     def join(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """The decision vector of states (N+1, 5) and inputs (N, 4), or (N, 2) [a, omega] with
+        the slacks zero."""
         w = np.empty(self.nw)
         st = w[: self.N * self.stage].reshape(self.N, self.stage)
         st[:, :NX] = states[:-1]
-        st[:, NX:] = inputs
+        st[:, NX:NX + inputs.shape[1]] = inputs
+        st[:, NX + inputs.shape[1]:] = 0.0
         w[self.N * self.stage:] = states[-1]
         return w
+
+    def pack(self, *, weights, s_start_m: float, knots_p_m: np.ndarray, knots_t: np.ndarray,
+             v_ref_mps: np.ndarray, road_n: np.ndarray, road_lo_m: np.ndarray, road_hi_m: np.ndarray,
+             ped_a: np.ndarray, ped_b: np.ndarray) -> np.ndarray:
+        """The parameter vector p of one update (each part flattened row-major):
+
+        - weights [w_c, w_l, w_v, w_a, w_omega] of the cost;
+        - s_start_m [m], knots_p_m (M+1, 2) [m], knots_t (M+1, 2) unit tangents: the window spline
+          (the problem reads the knots back with reshape(2, M+1).T);
+        - v_ref_mps (N+1,): vbar_k, the speed tracked at stage k;
+        - road_n (N, 2) unit normals and road_lo_m, road_hi_m (N,) [m]: lo_k <= n_k^T p_{k+1} <= hi_k;
+        - ped_a (N, n_peds, 2), ped_b (N, n_peds): A_kj and b_kj of Eq. (4), or with the nonconvex
+          option the obstacle position o_kj [m] and the distance to keep [m].
+        """
+        parts = {"weights": weights, "s_start": s_start_m, "knots_p": knots_p_m, "knots_t": knots_t,
+                 "v_ref": v_ref_mps, "road_n": road_n, "road_lo": road_lo_m, "road_hi": road_hi_m,
+                 "ped_a": ped_a, "ped_b": ped_b}
+        p = np.empty(self.np)
+        for name, where in self.p_slices.items():   # the slices cover p: every entry is written
+            p[where] = np.ravel(parts[name])
+        return p
 
 
 @dataclass
