@@ -10,6 +10,10 @@ Per track, state X = [x, y, vx, vy] (m, m/s), the filter is `filterpy.kalman.Kal
 A new track starts at the detected position with covariance diag(sigma^2, sigma^2, sv^2, sv^2)
 (sv = initial_velocity_std_mps) and zero velocity.
 
+One `step(detections, now_s)`: the detection messages given (one, several, or none) are
+incorporated in stamp order, each at its own stamp; tracks not detected for `track_timeout_s` are
+deleted; the predictions are made from now_s.
+
 Association of one detection message at its stamp t_d: every track is first predicted to t_d
 (so constant-velocity prediction keeps crossing pedestrians apart), then
 - a detection with an id (>= 0) updates the track of that id (created on first sight; restarted
@@ -29,6 +33,7 @@ equals iterating P <- F P F^T + Q with this Q:
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,13 +124,13 @@ class Predictor:
             track.kf.predict(F=fq[0], Q=fq[1])
             track.t_s = t_s
 
-    def _update(self, track: Track, position_m: np.ndarray, stamp_s: float) -> None:
+    def _update_track(self, track: Track, position_m: np.ndarray, stamp_s: float) -> None:
         track.kf.update(position_m)
         track.last_detection_s = stamp_s
         track.updates += 1
         self.updates += 1
 
-    def update(self, detections: PedestrianDetections) -> None:
+    def _incorporate(self, detections: PedestrianDetections) -> None:
         """Incorporate one detection message at its stamp (see the module docstring)."""
         t = float(detections.stamp_s)
         if t < self.last_stamp_s:
@@ -151,7 +156,7 @@ class Predictor:
                 track.t_s = track.last_detection_s = t
                 self.restarted += 1
             else:
-                self._update(track, pos[i], t)
+                self._update_track(track, pos[i], t)
         anon = np.flatnonzero(ids < 0)
         if anon.size:
             self._associate(pos[anon], t)
@@ -171,13 +176,13 @@ class Predictor:
             rows, cols = linear_sum_assignment(cost)
             for r, col in zip(rows, cols):
                 if cost[r, col] < _INFEASIBLE:
-                    self._update(tracks[r], pos[col], t)
+                    self._update_track(tracks[r], pos[col], t)
                     matched_det.add(int(col))
         for col in range(len(pos)):
             if col not in matched_det:
                 self._create(pos[col], t, None)
 
-    def prune(self, now_s: float) -> None:
+    def _prune(self, now_s: float) -> None:
         """Delete tracks not detected for track_timeout_s."""
         old = [k for k, tr in self.tracks.items()
                if now_s - tr.last_detection_s > self.config.track_timeout_s]
@@ -212,11 +217,15 @@ class Predictor:
                                      ids=ids, positions_m=positions, velocities_mps=x0[:, 2:].copy(),
                                      covariances_m2=cov)
 
-    def step(self, detections: PedestrianDetections | None, now_s: float) -> PedestrianPredictions:
-        """Incorporate `detections` (if any), delete timed-out tracks, predict from now_s."""
-        if detections is not None:
-            self.update(detections)
-        self.prune(now_s)
+    def step(self, detections: PedestrianDetections | Sequence[PedestrianDetections] | None,
+             now_s: float) -> PedestrianPredictions:
+        """Incorporate `detections` (one message, several in any order, or None) in stamp order,
+        delete the tracks not detected for track_timeout_s by now_s [s], predict from now_s."""
+        if isinstance(detections, PedestrianDetections):
+            detections = (detections,)
+        for message in sorted(detections or (), key=lambda d: d.stamp_s):
+            self._incorporate(message)
+        self._prune(now_s)
         return self.predict(now_s)
 
     def stats(self) -> dict:

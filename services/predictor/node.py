@@ -39,17 +39,15 @@ class PredictorNode(Node):
         self.withheld = 0          # ticks without publication: no live detector feed
 
     def tick(self, ctx: TickContext) -> None:
-        batch = sorted(ctx.drain("detections"), key=lambda d: d.stamp_s)
-        for detections in batch:
-            self.core.update(detections)
+        batch = ctx.drain("detections")
+        predictions = self.core.step(batch, ctx.now_s)   # the track timeout runs on without a feed
         self.messages += len(batch)
         received_s = ctx.received_s("detections")
         self.feed_live = (self.messages > 0 and received_s is not None
                           and ctx.now_s - received_s < self.config.detections_timeout_s)
         if self.feed_live:
-            ctx.publish("predictions", self.core.step(None, ctx.now_s))
+            ctx.publish("predictions", predictions)
         else:
-            self.core.prune(ctx.now_s)   # the track timeout runs on without a feed
             self.withheld += 1
 
     def diagnostics_extra(self) -> dict:

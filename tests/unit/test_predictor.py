@@ -171,6 +171,22 @@ def test_default_horizon_is_6_s_and_stale_messages_are_dropped():
     assert predictor.stale_dropped == 1
 
 
+def test_a_batch_of_messages_in_any_order_is_taken_in_stamp_order():
+    """One step with several detection messages (the node's queue between two ticks) equals one
+    step per message in stamp order: none is dropped as stale, the predictions are the same."""
+    peds = _crowd(4, seed=3)
+    batch = [_detections(peds, t, with_ids=False) for t in (0.10, 0.00, 0.05)]
+    together = Predictor(PredictorConfig())
+    one_by_one = Predictor(PredictorConfig())
+    a = together.step(batch, 0.12)
+    for d in sorted(batch, key=lambda d: d.stamp_s):
+        b = one_by_one.step(d, 0.12)
+    assert together.stale_dropped == 0 and together.stats() == one_by_one.stats()
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.positions_m, b.positions_m)
+    np.testing.assert_array_equal(a.covariances_m2, b.covariances_m2)
+
+
 def test_known_id_far_from_its_track_restarts_it():
     predictor = Predictor(PredictorConfig())
     for t in (0.0, 0.05, 0.1):
