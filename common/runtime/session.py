@@ -138,8 +138,3 @@ def open_session(opts: SessionOptions | argparse.Namespace) -> zenoh.Session:
     if isinstance(opts, argparse.Namespace):
         opts = SessionOptions.from_args(opts)
     return zenoh.open(build_config(opts))
-
-
-def payload_bytes(sample: zenoh.Sample) -> bytes:
-    """The payload of a sample as bytes."""
-    return sample.payload.to_bytes()

@@ -161,7 +161,8 @@ class PrmSettings:
     check_acceleration: bool = True
     time_limit_ms: float = 0.0
     min_segment_time_s: float = 0.05
-    length_time_scale_mps: float = 0.0   # Length(tau) of the replacement test (topology.path_length_m)
+    # c of Length(tau) = sum sqrt(dx^2 + dy^2 + (c dt)^2) [m] in the replacement test (0: in the plane)
+    length_time_scale_mps: float = 0.0
     start_accel_min_time_s: float = 0.0  # floor of the first connection's time in the accel check
 
 
@@ -295,7 +296,7 @@ def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt:
         length = (math.sqrt((xl[0] - pal[0]) ** 2 + (xl[1] - pal[1]) ** 2 + (c_t * (xl[2] - pal[2])) ** 2)
                   + math.sqrt((pbl[0] - xl[0]) ** 2 + (pbl[1] - xl[1]) ** 2 + (c_t * (pbl[2] - xl[2])) ** 2))
         node = PrmNode(x.copy(), CONNECTOR, (ga, gb), cand_ids[i], goal_index,  # InitializeConnector
-                       tau, length)                     # length = topology.path_length_m(tau, c_t)
+                       tau, length)                     # Length(tau) with c = c_t
         neighbours = shared.setdefault((ga, gb), [])
         distinct = True
         hit = -1

@@ -40,13 +40,6 @@ def sample_paths(paths: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
-def path_length_m(path: np.ndarray, time_scale_mps: float = 0.0) -> float:
-    """Length [m] of a piecewise-linear path (m, 3): in the plane when time_scale is 0, else in
-    state-time with time made a length by time_scale: sum sqrt(dx^2 + dy^2 + (c dt)^2)."""
-    d = np.diff(path, axis=0)
-    return float(np.sum(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (time_scale_mps * d[:, 2]) ** 2)))
-
-
 class TopologyComparator(ABC):
     """H(tau_i, tau_j, O): True when two state-time paths are topologically equivalent."""
 

@@ -7,7 +7,7 @@ State x = [p_x, p_y, psi, v, s] (m, m, rad, m/s, m), input u = [a, omega] (m/s^2
 
 (EXPERIMENTS.md; progress s advances with the speed, as in Brito et al. 2019's LMPCC, so the lag
 error measures how far the robot falls behind its own progress estimate). Discretised with one
-RK4 step of h; the same function, evaluated in numpy, rolls plans out for checking.
+RK4 step of h; the same function, compiled (`Rollout`), rolls plans out for checking.
 
 The path is C1 piecewise-cubic Hermite in arc length s over a window of `segments` segments of
 length L starting at s_start: knot positions P_j and unit tangents T_j (j = 0..M) are solver
@@ -40,25 +40,16 @@ def rk4_step(x, u, h: float, lib=ca):
     return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def rollout(x0: np.ndarray, inputs: np.ndarray, h: float) -> np.ndarray:
-    """States (K+1, 5) from x0 under inputs (K, 2) with the RK4 model (numpy, for short rolls)."""
-    out = np.empty((inputs.shape[0] + 1, NX))
-    out[0] = x0
-    for k in range(inputs.shape[0]):
-        out[k + 1] = rk4_step(out[k], inputs[k], h, lib=np)
-    return out
-
-
 class Rollout:
-    """The same RK4 rollout over a fixed horizon as one compiled CasADi function (mapaccum),
-    called through a buffer: about 100x faster than the numpy loop for N = 40."""
+    """States (K+1, 5) from x0 under inputs (K, 2) with the RK4 model over a fixed horizon of K
+    steps of h [s]: one compiled CasADi function (mapaccum) called through a buffer, because
+    Python's per-step overhead of a numpy loop would dominate every update's plan check."""
 
     def __init__(self, steps: int, h: float):
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU_MODEL)
         step = ca.Function("rk4", [x, u], [rk4_step(x, u, h)])
         acc = step.mapaccum("roll", steps)
-        self.steps = steps
         self._x0 = np.zeros(NX)
         self._u = np.zeros((steps, NU_MODEL))      # row-major (N, 2) == column-major (2, N)
         self._out = np.zeros((steps, NX))
@@ -103,22 +94,6 @@ def hermite_eval(s, s_start, seg_len_m: float, knots_p, knots_t, segments: int):
     return r, dr
 
 
-def hermite_eval_np(s: np.ndarray, s_start: float, seg_len_m: float, knots_p: np.ndarray,
-                    knots_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """numpy twin of hermite_eval: positions (n, 2) and tangents (n, 2) at arc lengths s (n,)."""
-    segments = knots_p.shape[0] - 1
-    u = (np.asarray(s, float) - s_start) / seg_len_m
-    j = np.clip(np.floor(u), 0, segments - 1).astype(int)
-    t = (u - j)[:, None]
-    p0, p1, t0, t1 = knots_p[j], knots_p[j + 1], knots_t[j], knots_t[j + 1]
-    t2, t3 = t * t, t * t * t
-    L = seg_len_m
-    r = (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * L * t0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * L * t1
-    dr = ((6 * t2 - 6 * t) * p0 + (3 * t2 - 4 * t + 1) * L * t0 + (-6 * t2 + 6 * t) * p1
-          + (3 * t2 - 2 * t) * L * t1) / L
-    return r, dr
-
-
 class PathWindow:
     """The knots of the window spline fitted to a polyline path around arc length s_robot.
 
@@ -128,7 +103,6 @@ class PathWindow:
 
     def __init__(self, polyline, s_robot_m: float, segments: int, seg_len_m: float, back_m: float):
         self.s_start_m = float(s_robot_m - back_m)
-        self.seg_len_m = float(seg_len_m)
         s = self.s_start_m + seg_len_m * np.arange(segments + 1)
         d = 0.5 * seg_len_m
         pts = polyline.point(np.concatenate([s, s + d, s - d]))   # one call: knots, ahead, behind
@@ -140,9 +114,6 @@ class PathWindow:
             self.knots_t = tan / n
         else:
             self.knots_t = np.where(n > 1e-9, tan / np.maximum(n, 1e-12), polyline.tangent(s))
-
-    def eval(self, s_m: np.ndarray):
-        return hermite_eval_np(s_m, self.s_start_m, self.seg_len_m, self.knots_p, self.knots_t)
 
 
 def project_points(polyline, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

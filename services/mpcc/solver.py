@@ -187,7 +187,6 @@ class OcpProblem:
         self.ubg = np.array(ubg)
         self.w_sym, self.p_sym = w, p
         self.objective = 0.5 * ca.sumsqr(r) + lin
-        self.residuals = r
         self.constraints = G
         Jr = ca.jacobian(r, w)
         reg = c.regularisation

@@ -45,7 +45,6 @@ class SimulatedRobot:
         self.v_mps = min(max(float(v_mps), robot.v_min_mps), robot.v_max_mps)
         self.accel_mps2 = 0.0    # the input being applied (after clipping)
         self.omega_radps = 0.0
-        self.time_s = 0.0        # simulated time integrated so far (sum of step dt_s)
 
     # -- input ---------------------------------------------------------------------------------
     def clip(self, accel_mps2: float, omega_radps: float, *, emergency: bool = False
@@ -83,7 +82,6 @@ class SimulatedRobot:
         h = dt_s / n
         for _ in range(n):
             self._substep(h)
-        self.time_s += dt_s
 
     def _substep(self, h: float) -> None:
         a, w = self.accel_mps2, self.omega_radps
