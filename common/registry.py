@@ -2,17 +2,18 @@
 
 Each `services/<name>/node.py` defines
     build_node(config_path: str | None = None, world: WorldConfig | None = None, **overrides) -> Node
-Modules are imported only when a service is built, so `gmpcc monitor` does not load CasADi and a
-service that is not written yet does not break the others. A factory can also be named directly
-as "package.module:function" (test nodes, a user's own service).
+Modules are imported only when a service is built, so `gmpcc monitor` does not load CasADi. A
+factory can also be named directly as "package.module:function" (test nodes, a user's own
+service).
 """
 from __future__ import annotations
 
 import importlib
 from typing import Callable
 
+
 class MethodUnavailable(RuntimeError):
-    """A method whose implementation (a service or an optional package) is not installed."""
+    """A method whose optional package is not installed (ORCA without `pyrvo`)."""
 
 
 SERVICES: dict[str, str] = {

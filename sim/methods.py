@@ -12,12 +12,12 @@ nodes (MPCC, guidance) are built once per worker (`Planners`) and reset between 
 """
 from __future__ import annotations
 
-import importlib
 import inspect
 from dataclasses import dataclass, field
 
 from common.config import WorldConfig
-from common.registry import MethodUnavailable
+# MethodUnavailable is re-exported: the bench and the plots catch it from here (ORCA without pyrvo)
+from common.registry import MethodUnavailable, factory  # noqa: F401
 from common.runtime.node import Node
 
 METHODS = ("lmpcc", "guidance", "orca", "straight")
@@ -25,16 +25,9 @@ BENCH_METHODS = ("lmpcc", "guidance", "orca")   # `straight` is a test controlle
 
 
 def build_service_node(service: str, config_path: str | None, world: WorldConfig, **overrides) -> Node:
-    """`services.<service>.node.build_node(config_path, world=world, **overrides)`, or
-    MethodUnavailable if that service is not implemented (yet)."""
-    try:
-        module = importlib.import_module(f"services.{service}.node")
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("services."):
-            raise MethodUnavailable(f"service {service!r} is not implemented yet "
-                                    f"({exc.name} missing)") from None
-        raise
-    return module.build_node(config_path, world=world, **overrides)
+    """`build_node(config_path, world=world, **overrides)` of a registered service
+    (common.registry: `services.<service>.node`)."""
+    return factory(service)(config_path, world=world, **overrides)
 
 
 # Attributes under which a service node keeps its algorithm core (services/*/node.py).
