@@ -144,12 +144,6 @@ def make_plan(args) -> BenchPlan:
     needed = {s for m in methods for s in METHOD_SERVICES[m]}
     if args.oracle_predictions:
         needed.discard("predictor")
-    import importlib.util
-    for service in sorted(needed):
-        if importlib.util.find_spec(f"services.{service}.node") is None:
-            raise MethodUnavailable(f"service {service!r} (needed by "
-                                    f"{', '.join(m for m in methods if service in METHOD_SERVICES[m])}) "
-                                    "is not implemented yet")
     service_configs, config_sources = {}, {}
     for service in sorted(needed):
         loaded = _service_config(service, config_paths.get(service))

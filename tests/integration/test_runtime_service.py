@@ -4,7 +4,6 @@ loopback)."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 
 import msgpack
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 from common import codec, keys
 from common import messages as m
-from common.registry import SERVICES, factory
+from common.registry import factory
 from common.runtime.session import SessionOptions, open_session
 from common.runtime.tap import Tap
 from tests.conftest import endpoint, unique_ns, wait_until
@@ -67,13 +66,8 @@ def bad_payloads(cls: type) -> dict[str, bytes]:
     return out
 
 
-def _importable(name: str) -> bool:
-    return importlib.util.find_spec(SERVICES[name]) is not None
-
-
-# the test node, plus the real light services once they exist (docs/contracts.md)
-CASES = [("counter", TEST_NODE, 50.0)] + [
-    (name, name, 20.0) for name in ("robot_bridge", "predictor") if _importable(name)]
+# the test node, plus the real light services (docs/contracts.md)
+CASES = [("counter", TEST_NODE, 50.0)] + [(name, name, 20.0) for name in ("robot_bridge", "predictor")]
 
 
 def _node_inputs(spec: str):
