@@ -4,7 +4,7 @@ The pong process (`python -m common.runtime.pingpong --listen EP --ns NS`, a fre
 sends back every payload it receives on `<ns>/bench/ping` to `<ns>/bench/pong`; the ping side
 (`measure`) sends one payload at a time and times the round trip. One-hop latency is half the
 round trip. Both sides receive through a channel with a blocking `recv()` in their own loop,
-which is what DESIGN.md measured fastest (callbacks: p50 120-140 us vs 65-106 us), and publish
+which DESIGN.md found faster than callbacks (its figures), and publish
 with `express` (no batching: a message goes out at once).
 """
 from __future__ import annotations

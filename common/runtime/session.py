@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 # its 10 s SO_LINGER while unsent data sits in a dead link's socket (not configurable in 1.10).
 # With the default two receive threads, losing the link to another host blocked both, and this
 # process received nothing from any peer, local ones included, until the link came back
-# (measured: the MPCC got no robot state for 2-3 s of a 3 s cut, docs/faults.md). More receive
+# (docs/faults.md, the link cut: the MPCC got no robot state). More receive
 # threads keep the other links served; set before the first session starts Zenoh's runtimes,
 # and only if the user has not chosen their own.
 os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")

@@ -80,7 +80,7 @@ class GuidanceConfig:
     # Beyond the paper: the state-time obstacles are discs of R = r + r_obs + this [m]. Why: the
     # MPCC keeps r + r_obs + its safety margin + up to 0.15 m of prediction uncertainty, so a
     # guidance trajectory through a gap that is free only at R leads the MPCC into a gap it must
-    # not take (measured in random-16: braking to a standstill there, or plans that overlap).
+    # not take: it braked to a standstill there, or sent plans that overlap (README.md here).
     clearance_margin_m: float = bounded(0.1, 0.0, 1.0)
 
     # Goal (Section IV 'Notes on Implementation')

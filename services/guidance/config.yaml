@@ -28,7 +28,7 @@ goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-
 horizon_reductions: 2        # retries with a shorter horizon when no goal or no path is found
 horizon_reduction_factor: 0.6  # [-] horizon multiplier per retry
 adaptive_horizon: true       # begin one reduction level above the previous iteration's (grows back)
-multi_goal: true             # goal row across the road (beyond the paper; README.md in this folder): 200 runs random-16 5 -> 1 collision runs with the margin below
+multi_goal: true             # goal row across the road (beyond the paper; README.md in this folder, effect with the margin below: docs/results/README.md)
 goal_count: 5                # [goals] goals in the row
 
 # Propagation of segment/trajectory IDs

@@ -326,8 +326,8 @@ class GuidancePlanner:
         Why: segment IDs alone lose a trajectory whenever one of its connectors is dropped or a
         goal of the row changes (the connector to the goal is then another one), which happens
         most while passing close to a pedestrian, and exactly then a new ID costs the selected
-        trajectory its consistency bonus. Measured in the head-on encounter with the goal row:
-        0-2 ID switches of the selected trajectory per encounter without this, 0 with it."""
+        trajectory its consistency bonus: in the head-on encounter with the goal row the selected
+        trajectory switched IDs without this and keeps its ID with it (services/guidance/README.md)."""
         missing = [i for i, k in enumerate(known) if k is None]
         if not self._previous_paths or (not missing and self._previous_selected_id in known):
             return known

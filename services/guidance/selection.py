@@ -11,10 +11,8 @@ Beyond the paper, the consistency penalty has a relative part: w_c C becomes
 when it is still a candidate, so that another trajectory must be cheaper by the fraction f to
 take over ("it should significantly outperform it", Section III-E). Why: the cost of one way
 past the pedestrians jumps between iterations (its connectors are resampled and replaced, which
-moves its accelerations). Measured in the head-on encounter: the selected J_select is 87-4413
-(median 357), and the same trajectory's J_select changes by up to 1776 from one iteration to the
-next (p95 565) against w_c = 25, so a constant 25 let the selection flip between left and right
-(up to 2 side switches per encounter with the goal row, 0 with f = 0.3).
+moves its accelerations) by far more than the constant w_c, so a constant penalty alone let the
+selection flip between left and right in the head-on encounter (services/guidance/README.md).
 """
 from __future__ import annotations
 

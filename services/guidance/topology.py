@@ -60,7 +60,7 @@ class UvdComparator(TopologyComparator):
     Why a spacing in time and not a fixed count: a pedestrian walking at the robot closes in at
     ~3.5 m/s; with checks 0.5 s apart it moves ~1.8 m between two lines, more than the inflated
     disc's diameter 2 R = 1.25 m, and slips between them, so passing left and passing right were
-    found "equivalent" (measured in headon-2 with 12 checks over 6 s). At 0.1 s it moves ~0.35 m.
+    found "equivalent" (services/guidance/README.md). At 0.1 s it moves ~0.35 m.
     """
 
     def __init__(self, check_dt_s: float = 0.1, segment_mode: str = "cv", min_checks: int = 3):

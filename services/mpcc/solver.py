@@ -38,7 +38,7 @@ from services.mpcc.config import MpccConfig
 from services.mpcc.model import NX, hermite_eval, rk4_step
 
 NU = 4  # a, omega, sigma_road, sigma_coll
-BIG = 1e3  # what hpipm is given for "unbounded" (a step in w): CasADi's default 1e8 stalls its IPM (measured)
+BIG = 1e3  # what hpipm is given for "unbounded" (a step in w): CasADi's default 1e8 stalls its IPM (README.md)
 
 
 class Layout:
@@ -253,7 +253,7 @@ class GaussNewtonHpipm:
             self._data_buf.set_arg(i, memoryview(arr))
         for i, arr in enumerate((self._H, self._g, self._A, self._G)):
             self._data_buf.set_res(i, memoryview(arr))
-        # The QP solver through a buffer too. CasADi 3.8.2 quirk (measured): a conic's buffer
+        # The QP solver through a buffer too. CasADi 3.8.2 quirk (README.md): a conic's buffer
         # writes its results only on the first evaluation after set_res(), so the result views
         # are re-set before every evaluation (cheap); arguments are read in place.
         self._qp_buf, self._qp_eval = self.qp.buffer()
