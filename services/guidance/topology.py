@@ -40,13 +40,6 @@ def sample_paths(paths: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
-def path_length_m(path: np.ndarray, time_scale_mps: float = 0.0) -> float:
-    """Length [m] of a piecewise-linear path (m, 3): in the plane when time_scale is 0, else in
-    state-time with time made a length by time_scale: sum sqrt(dx^2 + dy^2 + (c dt)^2)."""
-    d = np.diff(path, axis=0)
-    return float(np.sum(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (time_scale_mps * d[:, 2]) ** 2)))
-
-
 class TopologyComparator(ABC):
     """H(tau_i, tau_j, O): True when two state-time paths are topologically equivalent."""
 
@@ -67,7 +60,7 @@ class UvdComparator(TopologyComparator):
     Why a spacing in time and not a fixed count: a pedestrian walking at the robot closes in at
     ~3.5 m/s; with checks 0.5 s apart it moves ~1.8 m between two lines, more than the inflated
     disc's diameter 2 R = 1.25 m, and slips between them, so passing left and passing right were
-    found "equivalent" (measured in headon-2 with 12 checks over 6 s). At 0.1 s it moves ~0.35 m.
+    found "equivalent" (services/guidance/README.md). At 0.1 s it moves ~0.35 m.
     """
 
     def __init__(self, check_dt_s: float = 0.1, segment_mode: str = "cv", min_checks: int = 3):
