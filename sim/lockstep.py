@@ -9,9 +9,10 @@ One run of a scenario with a method and a seed:
   (`PedestrianSet.detect`) on `peds/detections` at `detection_rate_hz` (20 Hz), or with
   `oracle_predictions` the true constant-velocity futures on `peds/predictions` instead;
 - the base step is the greatest common divisor of every period, at most `max_step_s` (0.05 s);
-  at every base step the true robot state (read from the bridge's simulated robot) is checked
-  against the true pedestrians: a centre distance below robot radius + pedestrian radius is a
-  collision (the run goes on, as the paper counts runs with collisions);
+  at every base step the true robot state (read from the bridge's simulated robot) is judged
+  against the true pedestrians by `sim.judge.RunJudge`, the judge of real-time missions too: a
+  centre distance below robot radius + pedestrian radius is a collision (the run goes on, as
+  the paper counts runs with collisions);
 - the run succeeds at the first step at which the robot is past the end of the reference path and
   times out at the scenario's time limit.
 
@@ -28,22 +29,21 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
 
 from common import keys
 from common.config import WorldConfig, bounded
-from common.geometry import Polyline
 from common.messages import PedestrianDetections, PedestrianPredictions
 from common.runtime.node import Bus, BusContext, Node
 from services.robot_bridge.config import load_config as load_bridge_config
 from services.robot_bridge.driver import SimDriver
 from services.robot_bridge.node import RobotBridgeNode
 from services.robot_bridge.sim_robot import SimulatedRobot
+from sim.judge import RunJudge, RunResult
 from sim.methods import Planners, build_service_node
-from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
 from sim.scenarios import Scenario
 
 # Nodes whose tick time is not a planner's compute time (the bridge only integrates the robot).
@@ -62,33 +62,6 @@ class SimOptions:
     oracle_steps: int = bounded(120, 1, 2000)          # 6 s: the guidance horizon (N_PRM, Table I)
     max_step_s: float = bounded(0.05, 0.001, 0.05)     # EXPERIMENTS.md: simulation step <= 0.05 s
     record_stride: int = bounded(0, 0, 10_000)         # keep every N-th plan/guidance message (0: none)
-
-
-@dataclass
-class RunResult:
-    """One run: its compact record, compute samples, and the trajectories to plot it.
-
-    `times_s` (T,), `robot_states` (T, 5) = [x_m, y_m, heading_rad, v_mps, omega_rad/s] and
-    `ped_positions_m` (T, n, 2) are sampled at every base step; `plans` holds (stamp_s,
-    states (k, nx)) of the MPCC plans and `guidance` (stamp_s, GuidanceTrajectories) at
-    `record_stride`.
-    """
-
-    scenario: str
-    method: str
-    seed: int
-    record: RunRecord
-    compute_ms: dict
-    step_s: float
-    times_s: np.ndarray
-    robot_states: np.ndarray
-    ped_positions_m: np.ndarray
-    waypoints_m: np.ndarray
-    road_width_m: float
-    robot_radius_m: float
-    ped_radius_m: float
-    plans: list = field(default_factory=list)
-    guidance: list = field(default_factory=list)
 
 
 def base_step_s(rates_hz: list[float], max_step_s: float) -> float:
@@ -124,7 +97,6 @@ class LockstepSim:
         self.world = dataclasses.replace(base, road_width_m=scenario.road_width_m)
         self.overrides = dict(overrides or {})   # service name -> {field: value} for build_node
         self.planners = planners or Planners(method, self.world, self.config_paths, self.overrides)
-        self.path = Polyline(scenario.waypoints_m)
         self.contexts: dict[str, BusContext] = {}
         self._own: list[Node] = []    # this run's bridge and predictor (the planners are shared)
 
@@ -199,13 +171,9 @@ class LockstepSim:
 
         order = [n.name for n in nodes]    # bridge, predictor, guidance, mpcc / controller
         compute: dict[str, list] = {name: [] for name in order if name not in _NOT_TIMED}
-        r_robot, r_ped = world.robot.radius_m, world.pedestrian_radius_m
-        n_ped = peds.count
-        ids = np.arange(n_ped, dtype=np.int64)
-        times, states, ped_pos = [], [], []
-        min_clear = math.inf
-        collided_steps, first_collision = 0, None
-        outcome, duration = TIMEOUT, None
+        ids = np.arange(peds.count, dtype=np.int64)
+        # no interpolation: the true state is judged at every base step (<= max_step_s)
+        judge = RunJudge(peds, self.scenario.waypoints_m, self.scenario.time_limit_s, world)
 
         for k in range(last_step + 1):
             t = round(k * step, 9)   # no float drift in the stamps (k * 0.01 exactly)
@@ -214,22 +182,9 @@ class LockstepSim:
             if k % every["robot_bridge"] == 0:
                 self.contexts["robot_bridge"].tick(t)
             truth = robot.state(t)
-            p_robot = np.array([truth.x_m, truth.y_m])
-            p_peds = peds.positions(t)
-            times.append(t)
-            states.append((truth.x_m, truth.y_m, truth.heading_rad, truth.v_mps, truth.omega_radps))
-            ped_pos.append(p_peds)
-            if n_ped:
-                c = float(np.min(clearances_m(p_robot, p_peds, r_robot, r_ped)))
-                min_clear = min(min_clear, c)
-                if c < 0.0:
-                    collided_steps += 1
-                    if first_collision is None:
-                        first_collision = t
-            if self.path.past_end(p_robot):
-                outcome, duration = SUCCESS, t
-                break
-            if k == last_step:
+            judge.observe(t, (truth.x_m, truth.y_m, truth.heading_rad, truth.v_mps,
+                              truth.omega_radps))
+            if judge.done or k == last_step:
                 break
             if k % sense_every == 0:
                 if opt.oracle_predictions:
@@ -244,19 +199,11 @@ class LockstepSim:
                     compute[name].append((time.perf_counter() - t0) * 1e3)
 
         compute_ms = {name: np.asarray(v, dtype=float) for name, v in compute.items()}
-        record = RunRecord(
-            seed=int(seed), outcome=outcome, duration_s=duration,
-            min_clearance_m=float(min_clear), collided=collided_steps > 0,
-            first_collision_s=first_collision, collision_steps=collided_steps,
-            compute_ms_mean={n: float(np.mean(v)) for n, v in compute_ms.items() if v.size})
-        return RunResult(
-            scenario=self.scenario.name, method=self.method, seed=int(seed), record=record,
-            compute_ms=compute_ms, step_s=step, times_s=np.asarray(times),
-            robot_states=np.asarray(states, dtype=float),
-            ped_positions_m=np.asarray(ped_pos, dtype=float).reshape(len(times), n_ped, 2),
-            waypoints_m=np.asarray(self.scenario.waypoints_m, dtype=float),
-            road_width_m=float(world.road_width_m), robot_radius_m=r_robot, ped_radius_m=r_ped,
-            plans=plans, guidance=guidance)
+        record = judge.record(seed, {n: float(np.mean(v)) for n, v in compute_ms.items()
+                                     if v.size})
+        return judge.run_result(self.scenario, self.method, seed, record, compute_ms=compute_ms,
+                                step_s=step, plans=plans, guidance=guidance,
+                                road_width_m=world.road_width_m)
 
     def _oracle(self, peds, t: float, ids: np.ndarray) -> PedestrianPredictions:
         opt = self.options
