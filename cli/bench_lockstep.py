@@ -24,16 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from common.config import ConfigError, WorldConfig
+from common.registry import METHOD_SERVICES, SERVICES
 from sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
 from sim.metrics import ERROR, RunRecord
 from sim.scenarios import load_scenario
-
-SERVICES = ("robot_bridge", "predictor", "guidance", "mpcc")
-# services each method runs (the predictor is dropped with --oracle-predictions)
-METHOD_SERVICES = {"lmpcc": ("robot_bridge", "predictor", "mpcc"),
-                   "guidance": ("robot_bridge", "predictor", "guidance", "mpcc"),
-                   "orca": ("robot_bridge", "predictor"),
-                   "straight": ("robot_bridge", "predictor")}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -146,7 +140,7 @@ def make_plan(args) -> BenchPlan:
         needed.discard("predictor")
     import importlib.util
     for service in sorted(needed):
-        if importlib.util.find_spec(f"services.{service}.node") is None:
+        if importlib.util.find_spec(SERVICES[service]) is None:
             raise MethodUnavailable(f"service {service!r} (needed by "
                                     f"{', '.join(m for m in methods if service in METHOD_SERVICES[m])}) "
                                     "is not implemented yet")

@@ -49,6 +49,7 @@ import yaml
 
 from common.config import ConfigError, WorldConfig, load_yaml
 from common.placement import LOCAL_PLACEMENT, load_placement
+from common.registry import METHOD_SERVICES
 
 EXIT_OK, EXIT_FAILED_RUN, EXIT_USAGE, EXIT_SERVICES = 0, 1, 2, 3
 METHODS = ("guidance", "lmpcc")
@@ -136,7 +137,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     services, as in the lockstep simulation: LMPCC is the MPCC with no guidance service (it then
     follows the reference path). Shared by `gmpcc demo` and
     `gmpcc bench latency`; raises ConfigError naming a bad item."""
-    from orchestration.mission import METHOD_SERVICES, bridge_options
+    from orchestration.mission import bridge_options
 
     place = load_placement(placement)
     names = list(METHOD_SERVICES[method])

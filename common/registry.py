@@ -22,6 +22,18 @@ SERVICES: dict[str, str] = {
     "mpcc": "services.mpcc.node",
 }
 
+# The services each method runs, in tick order (robot bridge first), in the lockstep simulation
+# and as processes alike. LMPCC is the MPCC with no guidance service (it then follows the
+# reference path); `orca` and `straight` (a pure-pursuit test controller) add their controller
+# of services/baselines/ to these (sim.methods). The predictor is left out where the true
+# futures stand in for it (`--oracle-predictions`).
+METHOD_SERVICES: dict[str, tuple[str, ...]] = {
+    "lmpcc": ("robot_bridge", "predictor", "mpcc"),
+    "guidance": ("robot_bridge", "predictor", "guidance", "mpcc"),
+    "orca": ("robot_bridge", "predictor"),
+    "straight": ("robot_bridge", "predictor"),
+}
+
 
 def factory(name_or_spec: str) -> Callable:
     """The build_node function of a registered service name or of "module:function"."""

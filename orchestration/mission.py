@@ -12,7 +12,7 @@ default road when it has no path, so the bridge, not the planner, gates the star
 cannot drive before the pedestrians walk: the run starts like the lockstep simulation's, at
 t = 0.
 
-    specs, me = loopback_plan(SERVICE_ORDER, rates_hz={"guidance": 10}, options=...)
+    specs, me = loopback_plan(METHOD_SERVICES["guidance"], rates_hz={"guidance": 10}, options=...)
     group = ServiceGroup(specs, namespace, log_dir)
     with Client(group.client_options(listen=(me,)), namespace) as link, group:  # stopped on exit
         result = run_mission(group, link, scenario, seed)
@@ -40,10 +40,6 @@ from sim.judge import RunObserver
 from sim.metrics import TIMEOUT, RunRecord
 from sim.scenarios import Scenario
 
-SERVICE_ORDER = ("robot_bridge", "predictor", "guidance", "mpcc")
-# the services each method needs (the LMPCC baseline has no guidance planner, as in lockstep)
-METHOD_SERVICES = {"guidance": SERVICE_ORDER,
-                   "lmpcc": ("robot_bridge", "predictor", "mpcc")}
 # components whose compute time is a planner's (the bridge only integrates the robot), as in
 # the lockstep simulation's compute_ms
 TIMED_COMPONENTS = ("predictor", "guidance", "mpcc")

@@ -6,35 +6,39 @@
 - `orca`: predictor + ORCA from the optional `pyrvo` package (a standard crowd-navigation baseline);
 - `straight`: a pure-pursuit follower blind to pedestrians, for testing the framework only.
 
-Every method also gets the robot bridge (the simulated robot) and, unless predictions come from
-the oracle, the predictor; the lockstep simulation builds those for every run. The expensive
-nodes (MPCC, guidance) are built once per worker (`Planners`) and reset between runs.
+The services of each method are `common.registry.METHOD_SERVICES`, the table the service
+processes are started from too. Every method has the robot bridge (the simulated robot) and,
+unless predictions come from the oracle, the predictor; the lockstep simulation builds those for
+every run. The expensive nodes (MPCC, guidance) are built once per worker (`Planners`) and reset
+between runs.
 """
 from __future__ import annotations
 
-import importlib
 import inspect
 from dataclasses import dataclass, field
 
 from common.config import WorldConfig
-from common.registry import MethodUnavailable
+from common.registry import METHOD_SERVICES, MethodUnavailable, factory
 from common.runtime.node import Node
 
-METHODS = ("lmpcc", "guidance", "orca", "straight")
+METHODS = tuple(METHOD_SERVICES)
 BENCH_METHODS = ("lmpcc", "guidance", "orca")   # `straight` is a test controller, not a method
+# services the lockstep simulation builds afresh for every run (cheap); the others of a method
+# are its planners
+PER_RUN_SERVICES = ("robot_bridge", "predictor")
 
 
 def build_service_node(service: str, config_path: str | None, world: WorldConfig, **overrides) -> Node:
-    """`services.<service>.node.build_node(config_path, world=world, **overrides)`, or
+    """The registered service's `build_node(config_path, world=world, **overrides)`, or
     MethodUnavailable if that service is not implemented (yet)."""
     try:
-        module = importlib.import_module(f"services.{service}.node")
+        build_node = factory(service)
     except ModuleNotFoundError as exc:
         if exc.name and exc.name.startswith("services."):
             raise MethodUnavailable(f"service {service!r} is not implemented yet "
                                     f"({exc.name} missing)") from None
         raise
-    return module.build_node(config_path, world=world, **overrides)
+    return build_node(config_path, world=world, **overrides)
 
 
 # Attributes under which a service node keeps its algorithm core (services/*/node.py).
@@ -85,22 +89,21 @@ class Planners:
         self._used = [False] * len(self.nodes)   # a node fresh from its builder needs no reset
 
     def _make_builders(self) -> list:
+        """The method's planner services (common.registry.METHOD_SERVICES; the MPCC follows
+        guidance when it gets some: without a guidance node it is LMPCC), then its controller."""
         m, w, paths = self.method, self.world, self.config_paths
 
         def service(name):
-            return build_service_node(name, paths.get(name), w, **self.overrides.get(name, {}))
+            return lambda: build_service_node(name, paths.get(name), w,
+                                              **self.overrides.get(name, {}))
+        builders = [service(n) for n in METHOD_SERVICES[m] if n not in PER_RUN_SERVICES]
         if m == "straight":
             from services.baselines.node import PursuitNode
-            return [lambda: PursuitNode(w.robot)]
-        if m == "orca":
+            builders.append(lambda: PursuitNode(w.robot))
+        elif m == "orca":
             from services.baselines.node import OrcaNode
-            return [lambda: OrcaNode(w)]
-        if m == "lmpcc":
-            # the MPCC follows guidance when it gets some: without a guidance node it is LMPCC
-            return [lambda: service("mpcc")]
-        if m == "guidance":
-            return [lambda: service("guidance"), lambda: service("mpcc")]
-        raise AssertionError(m)
+            builders.append(lambda: OrcaNode(w))
+        return builders
 
     def reset(self, seed: int) -> None:
         """Prepare every node for a run with `seed` (and mark them used by it)."""
