@@ -14,11 +14,11 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 from common.config import ConfigError
 from common.placement import load_placement
+from orchestration.processes import stop_processes
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,24 +40,6 @@ def service_command(placement_path: str, name: str, namespace: str | None) -> li
     if namespace is not None:
         cmd += ["--ns", namespace]
     return cmd
-
-
-def stop_processes(children: dict[str, subprocess.Popen], timeout_s: float) -> None:
-    """SIGTERM every child by PID, wait up to `timeout_s`, SIGKILL those still running."""
-    for proc in children.values():
-        if proc.poll() is None:
-            try:
-                os.kill(proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + timeout_s
-    for name, proc in children.items():
-        try:
-            proc.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            print(f"launch: {name} (pid {proc.pid}) ignored SIGTERM, killing", file=sys.stderr)
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             stop.wait(0.2)
         return 0
     finally:
-        stop_processes(children, args.stop_timeout)
+        stop_processes(children, args.stop_timeout, on_kill=lambda name, pid: print(
+            f"launch: {name} (pid {pid}) ignored SIGTERM, killing", file=sys.stderr))
         for name, proc in children.items():
             print(f"launch: stopped {name} pid {proc.pid} (code {proc.returncode})", flush=True)

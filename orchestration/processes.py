@@ -4,8 +4,12 @@
   -m cli service NAME ...` with its endpoints, namespace, rate, config, build_node overrides,
   and an optional command prefix such as `ip netns exec h1` for another network namespace);
 - `ServiceGroup`: starts the services as OS processes (fresh interpreters through `subprocess`,
-  never a fork), knows their PIDs, stops them by PID (`stop_processes`: SIGTERM, then SIGKILL),
-  keeps their logs.
+  never a fork), knows their PIDs, stops them by PID, keeps their logs;
+- `stop_processes(...)`: the one way processes are stopped by PID (SIGCONT and SIGTERM, then
+  SIGKILL), for the groups here, `gmpcc launch` and the tests' processes.
+
+No zenoh is imported here (only `ServiceGroup.client_options` reaches the session module), so
+`gmpcc launch` stops its services without loading it.
 """
 from __future__ import annotations
 
@@ -18,13 +22,16 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from common.runtime.session import SessionOptions
+if TYPE_CHECKING:
+    from common.runtime.session import SessionOptions
 
 log = logging.getLogger("gmpcc.orchestration")
+KILL_WAIT_S = 5.0   # how long a process gets to vanish after SIGKILL
 
 ROOT = Path(__file__).resolve().parent.parent   # the source tree (installed editable)
 
@@ -143,6 +150,43 @@ def _single_threaded_env() -> dict:
     return env
 
 
+def _send(pid: int, *signals: int) -> None:
+    """Send `signals` in order to `pid`; a process already gone is not an error."""
+    try:
+        for sig in signals:
+            os.kill(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def stop_processes(procs: Mapping[str, subprocess.Popen], timeout_s: float = 10.0,
+                   on_kill: Callable[[str, int], None] | None = None) -> dict[str, int | None]:
+    """Stop processes by PID: SIGCONT (a frozen one cannot handle SIGTERM) and SIGTERM to all
+    at once, wait up to `timeout_s` [s] for them all, then SIGKILL each one left, after
+    `on_kill(name, pid)` (default: a warning in the log). Returns {name: exit code}, None for
+    one still there `KILL_WAIT_S` after SIGKILL."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            _send(proc.pid, signal.SIGCONT, signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    for name, proc in procs.items():
+        try:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            if on_kill is None:
+                log.warning("%s (pid %d) ignored SIGTERM for %.0f s: SIGKILL", name, proc.pid,
+                            timeout_s)
+            else:
+                on_kill(name, proc.pid)
+            _send(proc.pid, signal.SIGKILL)
+            try:
+                proc.wait(KILL_WAIT_S)
+            except subprocess.TimeoutExpired:
+                log.error("%s (pid %d) still there %.0f s after SIGKILL", name, proc.pid,
+                          KILL_WAIT_S)
+    return {name: proc.returncode for name, proc in procs.items()}
+
+
 class ServiceGroup:
     """Service processes started together and stopped by PID; a context manager (start on
     enter, stop on exit, whatever happens). Each process's stderr goes to log_dir/<name>.log."""
@@ -201,39 +245,16 @@ class ServiceGroup:
         """Send `sig` to one service by its PID (fault tests: SIGSTOP, SIGKILL, ...)."""
         p = self.procs[name]
         if p.poll() is None:
-            try:
-                os.kill(p.pid, sig)
-            except ProcessLookupError:
-                pass
+            _send(p.pid, sig)
 
     def stop(self, names: Iterable[str] | None = None, timeout_s: float = 10.0) -> dict:
-        """Stop services by PID: SIGCONT (a frozen one cannot handle SIGTERM) and SIGTERM to
-        all at once, wait up to `timeout_s`, then SIGKILL. Returns {name: exit code}."""
+        """Stop services by PID (`stop_processes`: SIGCONT and SIGTERM to all at once, SIGKILL
+        after `timeout_s`). Returns {name: exit code}."""
         chosen = [n for n in (list(names) if names is not None else list(self.procs))
                   if n in self.procs]
-        for name in chosen:
-            p = self.procs[name]
-            if p.poll() is None:
-                try:
-                    os.kill(p.pid, signal.SIGCONT)
-                    os.kill(p.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        deadline = time.monotonic() + timeout_s
-        for name in chosen:
-            p = self.procs[name]
-            try:
-                p.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.warning("%s (pid %d) ignored SIGTERM for %.0f s: SIGKILL", name, p.pid,
-                            timeout_s)
-                try:
-                    os.kill(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                p.wait(5.0)
-            self.returncodes[name] = p.returncode
-        return {n: self.returncodes[n] for n in chosen}
+        codes = stop_processes({n: self.procs[n] for n in chosen}, timeout_s)
+        self.returncodes.update(codes)
+        return codes
 
     def log_tail(self, name: str, lines: int = 25) -> str:
         try:
@@ -249,6 +270,8 @@ class ServiceGroup:
     def client_options(self, listen: tuple[str, ...] = (), lease_ms: int = 1000) -> SessionOptions:
         """Session options of an orchestrating process: connect to every service and listen on
         `listen` (the `extra_connect` the services were given, if any)."""
+        from common.runtime.session import SessionOptions   # zenoh: only for a session
+
         return SessionOptions(mode="peer", connect=self.listen_endpoints(), listen=tuple(listen),
                               lease_ms=lease_ms)
 

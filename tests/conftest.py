@@ -7,7 +7,6 @@ through the fixtures `ns`, `procs`.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -16,6 +15,8 @@ import uuid
 from pathlib import Path
 
 import pytest
+
+from orchestration.processes import stop_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -82,18 +83,7 @@ class Processes:
 
     def stop(self, p: subprocess.Popen, timeout_s: float = 10.0) -> int:
         """SIGTERM the process by its PID, wait, SIGKILL if it does not exit."""
-        if p.poll() is None:
-            try:
-                os.kill(p.pid, signal.SIGCONT)  # a frozen process cannot handle SIGTERM
-                os.kill(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                os.kill(p.pid, signal.SIGKILL)
-                p.wait(5)
-        return p.returncode
+        return stop_processes({"proc": p}, timeout_s)["proc"]
 
     def stop_all(self) -> None:
         for p in reversed(self.started):

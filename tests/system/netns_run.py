@@ -34,7 +34,7 @@ from common.config import WorldConfig
 from common.messages import RobotState
 from common.placement import DEPLOY_DIR, load_placement
 from orchestration.mission import bridge_options
-from orchestration.processes import ServiceGroup, ServiceSpec
+from orchestration.processes import ServiceGroup, ServiceSpec, stop_processes
 from sim.judge import RunObserver
 from sim.scenarios import load_scenario
 
@@ -236,13 +236,8 @@ class SplitRun:
     def close(self) -> None:
         """Stop every process this run started, by PID, then delete the namespaces."""
         try:
-            if self.mission is not None and self.mission.poll() is None:
-                self.mission.terminate()
-                try:
-                    self.mission.wait(10)
-                except subprocess.TimeoutExpired:
-                    self.mission.kill()
-                    self.mission.wait(5)
+            if self.mission is not None:
+                stop_processes({"mission": self.mission}, 10.0)
             self.group.stop()
         finally:
             self.net.down()
