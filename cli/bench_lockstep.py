@@ -16,7 +16,6 @@ import dataclasses
 import json
 import math
 import multiprocessing
-import os
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 
 from common.config import ConfigError, WorldConfig
 from common.registry import METHOD_SERVICES, SERVICES
+from orchestration.processes import single_threaded_math
 from sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
 from sim.metrics import ERROR, RunRecord
 from sim.scenarios import load_scenario
@@ -288,7 +288,7 @@ def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
             progress.update(n, f"collision runs {collisions}")
     else:
         ctx = multiprocessing.get_context("spawn")
-        with _single_threaded_math(), ctx.Pool(
+        with single_threaded_math(), ctx.Pool(
                 plan.jobs, initializer=_init_worker,
                 initargs=(plan.scenarios, plan.options, plan.config_paths)) as pool:
             progress.update(0)
@@ -330,27 +330,6 @@ def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
         "elapsed_s": elapsed,
         "results": results,
     }
-
-
-class _single_threaded_math:
-    """Worker processes inherit one BLAS/OpenMP thread each (unless the user set otherwise):
-    `--jobs` processes on as many cores must not each start a thread per core."""
-
-    VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-    def __enter__(self):
-        self.saved = {v: os.environ.get(v) for v in self.VARS}
-        for v in self.VARS:
-            os.environ.setdefault(v, "1")
-        return self
-
-    def __exit__(self, *exc):
-        for v, old in self.saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
-        return False
 
 
 def _mean_std(d: dict | None, digits: int = 1) -> str:

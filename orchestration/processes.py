@@ -23,6 +23,7 @@ import sys
 import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -141,13 +142,32 @@ def loopback_plan(names: Iterable[str], host: str = "127.0.0.1",
     return specs, me
 
 
-def _single_threaded_env() -> dict:
-    """One math thread per service: four processes on a 2-core machine must not each start a
+# the math libraries' thread counts (BLAS, OpenMP)
+MATH_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_math_env(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """One math thread per process: each of MATH_THREAD_VARS "1" unless set in `environ`
+    (default os.environ). Several processes on a 2-core machine must not each start a
     BLAS/OpenMP thread per core (unless the user asked otherwise)."""
-    env = {"PYTHONUNBUFFERED": "1"}
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env[var] = os.environ.get(var, "1")
-    return env
+    environ = os.environ if environ is None else environ
+    return {var: environ.get(var, "1") for var in MATH_THREAD_VARS}
+
+
+@contextmanager
+def single_threaded_math():
+    """`single_threaded_math_env()` in os.environ while inside, for processes started there
+    that inherit this environment (spawned pool workers); restored on exit."""
+    saved = {var: os.environ.get(var) for var in MATH_THREAD_VARS}
+    os.environ.update(single_threaded_math_env())
+    try:
+        yield
+    finally:
+        for var, old in saved.items():
+            if old is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = old
 
 
 def _send(pid: int, *signals: int) -> None:
@@ -226,7 +246,8 @@ class ServiceGroup:
                 self.procs[name] = subprocess.Popen(
                     spec.command(self.namespace, self.python), cwd=self.cwd,
                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                    env={**os.environ, **_single_threaded_env(), **spec.env})
+                    env={**os.environ, "PYTHONUNBUFFERED": "1", **single_threaded_math_env(),
+                         **spec.env})
             self.returncodes.pop(name, None)
 
     @property
