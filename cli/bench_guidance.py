@@ -9,11 +9,12 @@ the counts (guards, connectors, trajectories, failures, selected-ID switches).
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 import numpy as np
 
-from common.config import WorldConfig, to_dict
+from common.config import ConfigError, WorldConfig, parse_pairs, to_dict
 from common.messages import PedestrianPredictions, ReferencePath, RobotState
 from sim.scenarios import load_scenario
 
@@ -31,16 +32,6 @@ def add_arguments(parser, kind: str) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="top-level guidance overrides, YAML values (e.g. multi_goal=true max_samples=60)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
-
-
-def _overrides(items: list[str]) -> dict:
-    import yaml
-
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
 
 
 def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, config) -> dict:
@@ -112,7 +103,12 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
 def run(args, kind: str) -> int:
     from services.guidance.config import load_config
 
-    config = load_config(args.config, **_overrides(args.set))
+    try:
+        config = load_config(args.config, **parse_pairs(args.set, "--set", "FIELD=VALUE",
+                                                         yaml_values=True))
+    except ConfigError as exc:
+        print(f"gmpcc bench guidance: {exc}", file=sys.stderr)
+        return 2
     results = []
     print(f"guidance bench: N_PRM {config.horizon_steps}, max_samples {config.max_samples}, "
           f"multi_goal {config.multi_goal}, propagation {config.propagation}; oracle predictions, "

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import ConfigError, WorldConfig
+from common.config import ConfigError, WorldConfig, parse_pairs
 from common.registry import METHOD_SERVICES, SERVICES
 from orchestration.processes import single_threaded_math
 from sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
@@ -72,15 +72,13 @@ class BenchPlan:
 
 
 def _parse_config_args(items: list[str]) -> dict:
-    paths = {}
-    for item in items:
-        service, sep, path = item.partition("=")
-        if not sep or service not in SERVICES:
-            raise ConfigError("--config", f"{item!r}: expected SERVICE=FILE with SERVICE one of "
-                                          f"{', '.join(SERVICES)}")
+    form = f"SERVICE=FILE with SERVICE one of {', '.join(SERVICES)}"
+    paths = parse_pairs(items, "--config", form)
+    for service, path in paths.items():
+        if service not in SERVICES:
+            raise ConfigError("--config", f"{service}={path}: expected {form}")
         if not Path(path).is_file():
             raise ConfigError("--config", f"{path!r}: no such file", service)
-        paths[service] = path
     return paths
 
 

@@ -45,9 +45,7 @@ import threading
 import time
 from pathlib import Path
 
-import yaml
-
-from common.config import ConfigError, WorldConfig, load_yaml
+from common.config import ConfigError, WorldConfig, load_yaml, parse_pairs
 from common.placement import LOCAL_PLACEMENT, load_placement
 from common.registry import METHOD_SERVICES
 
@@ -92,20 +90,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="only the summary")
 
 
-def _pairs(items: list[str], what: str) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(what, f"expected SERVICE=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
-
-
 def parse_rates(text: str) -> dict[str, float]:
     """'guidance=10,mpcc=20' -> {'guidance': 10.0, 'mpcc': 20.0} (rates must be positive)."""
     rates = {}
-    for name, value in _pairs([t for t in text.split(",") if t.strip()], "--rates").items():
+    items = [t for t in text.split(",") if t.strip()]
+    for name, value in parse_pairs(items, "--rates", "SERVICE=HZ").items():
         try:
             hz = float(value)
         except ValueError:
@@ -117,13 +106,13 @@ def parse_rates(text: str) -> dict[str, float]:
 
 
 def _overrides(items: list[str]) -> dict[str, dict]:
+    """SERVICE.KEY=VALUE items -> {SERVICE: {KEY: VALUE}} (VALUE read as YAML)."""
     out: dict[str, dict] = {}
-    for item in items:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise ConfigError("--set", f"expected SERVICE.KEY=VALUE, got {item!r}")
-        lhs, value = item.split("=", 1)
+    for lhs, value in parse_pairs(items, "--set", "SERVICE.KEY=VALUE", yaml_values=True).items():
+        if "." not in lhs:
+            raise ConfigError("--set", f"expected SERVICE.KEY=VALUE, got {lhs!r} as the key")
         service, key = lhs.split(".", 1)
-        out.setdefault(service.strip(), {})[key.strip()] = yaml.safe_load(value)
+        out.setdefault(service.strip(), {})[key.strip()] = value
     return out
 
 
@@ -147,9 +136,10 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     out_factories = {n: s.module for n, s in placed.items() if s.module}
     options = {n: dict(placed[n].options) if n in placed else {} for n in names}
     out_rates.update(rates if isinstance(rates, dict) else parse_rates(rates))
-    out_configs.update(configs if isinstance(configs, dict) else _pairs(list(configs), "--config"))
+    out_configs.update(configs if isinstance(configs, dict)
+                       else parse_pairs(configs, "--config", "SERVICE=FILE"))
     out_factories.update(factories if isinstance(factories, dict)
-                         else _pairs(list(factories), "--factory"))
+                         else parse_pairs(factories, "--factory", "SERVICE=MODULE:FUNCTION"))
     options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
     extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
     for service, kv in extra.items():

@@ -11,10 +11,8 @@ import argparse
 import logging
 import sys
 
-import yaml
-
 from common import keys, registry
-from common.config import ConfigError, WorldConfig, load_yaml
+from common.config import ConfigError, WorldConfig, load_yaml, parse_pairs
 from common.placement import LOCAL_PLACEMENT, Placement, load_placement
 from common.runtime.session import SessionOptions, add_zenoh_arguments
 
@@ -38,16 +36,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p)
 
 
-def _parse_overrides(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
-    return out
-
-
 def resolve(args: argparse.Namespace) -> dict:
     """Everything needed to build and run the service: factory, kwargs, session options, ..."""
     placement: Placement | None = None
@@ -63,7 +51,7 @@ def resolve(args: argparse.Namespace) -> dict:
     svc = placement.services[args.name] if placement is not None else None
     spec = (svc.module if svc is not None and svc.module else args.name)
     kwargs = dict(svc.options) if svc is not None else {}
-    kwargs.update(_parse_overrides(args.overrides))
+    kwargs.update(parse_pairs(args.overrides, "--set", yaml_values=True))
     config_path = args.config or (placement.resolve(svc.config) if svc is not None else None)
     world_path = args.world or (placement.resolve(placement.world) if placement else None)
     world = load_yaml(WorldConfig, world_path) if world_path else None

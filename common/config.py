@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -156,6 +157,28 @@ def load_yaml(cls: type, path: str | Path, *, section: str | None = None) -> Any
         return load(cls, data)
     except ConfigError as exc:
         raise ConfigError(exc.path, exc.reason, str(path)) from None
+
+
+def parse_pairs(items: Iterable[str], what: str, form: str = "KEY=VALUE",
+                yaml_values: bool = False) -> dict[str, Any]:
+    """Command-line `KEY=VALUE` items -> {KEY: VALUE}, both stripped, a later KEY winning; with
+    `yaml_values` each VALUE read as YAML (`true`, `10`, `[1, 2]`, text). An item without '='
+    or a VALUE that is not YAML is a ConfigError naming the option `what` and its `form`."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(what, f"expected {form}, got {item!r}")
+        key = key.strip()
+        if not yaml_values:
+            out[key] = value.strip()
+            continue
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(what, f"{item!r}: the value is not valid YAML "
+                                    f"({getattr(exc, 'problem', None) or exc})") from None
+    return out
 
 
 def to_dict(obj: Any) -> dict:
