@@ -16,6 +16,7 @@ import numpy as np
 
 from common.config import ConfigError, WorldConfig, parse_pairs, to_dict
 from common.messages import PedestrianPredictions, ReferencePath, RobotState
+from common.stats import summary
 from sim.scenarios import load_scenario
 
 STAGES = ("obstacles", "goal", "prm", "search", "smoothing", "selection", "total")
@@ -88,12 +89,10 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
     c = np.asarray(cpu_ms)
     return {
         "scenario": name, "runs": runs, "iterations": iterations,
-        "compute_ms": {"p50": float(np.percentile(w, 50)), "p95": float(np.percentile(w, 95)),
-                       "max": float(w.max()), "mean": float(w.mean())},
+        "compute_ms": summary(w, ("p50", "p95", "max", "mean")),
         # CPU time of the planner's thread: on a shared machine wall time includes waiting for a core
-        "cpu_ms": {"p50": float(np.percentile(c, 50)), "p95": float(np.percentile(c, 95)),
-                   "max": float(c.max()), "mean": float(c.mean())},
-        "stage_ms_p50": {s: float(np.percentile(v_, 50)) for s, v_ in stage_ms.items()},
+        "cpu_ms": summary(c, ("p50", "p95", "max", "mean")),
+        "stage_ms_p50": {s: summary(v_, ("p50",))["p50"] for s, v_ in stage_ms.items()},
         "stage_ms_mean": {s: float(np.mean(v_)) for s, v_ in stage_ms.items()},
         "mean_counts": {c: float(np.mean(v_)) for c, v_ in counts.items()},
         "failures": int(failures), "selected_id_switches": int(switches),

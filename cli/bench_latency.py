@@ -62,6 +62,7 @@ import numpy as np
 
 from common.config import ConfigError, WorldConfig, load_yaml
 from common.placement import LOCAL_PLACEMENT
+from common.stats import summary
 
 MARKER_ID_BASE = 900_000_000    # far from the detector's ids and the predictor's anonymous ids
 MARKER_AHEAD_M = 6.0
@@ -99,12 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
 
 
 def _stats_ms(samples_s: list[float]) -> dict:
-    x = np.asarray(samples_s, dtype=float) * 1e3
-    if x.size == 0:
-        return {"p50": None, "p95": None, "mean": None, "min": None, "max": None, "count": 0}
-    p50, p95 = np.percentile(x, [50, 95])
-    return {"p50": float(p50), "p95": float(p95), "mean": float(x.mean()), "min": float(x.min()),
-            "max": float(x.max()), "count": int(x.size)}
+    """p50, p95, mean, min, max [ms] and count of latencies [s] (None each without samples)."""
+    return summary(samples_s, ("p50", "p95", "mean", "min", "max", "count"), scale=1e3,
+                   empty=None)
 
 
 @dataclasses.dataclass

@@ -21,6 +21,7 @@ import numpy as np
 from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import PedestrianPredictions, ReferencePath
+from common.stats import summary
 
 
 def add_arguments(parser, kind: str) -> None:
@@ -38,11 +39,9 @@ def add_arguments(parser, kind: str) -> None:
 
 
 def _stats(ms) -> dict:
-    a = np.asarray(ms, float)
-    if a.size == 0:
-        return {"n": 0}
-    return {"n": int(a.size), "p50": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "max": float(a.max()), "mean": float(a.mean())}
+    s = summary(ms, ("count", "p50", "p95", "max", "mean"))
+    n = s.pop("count")
+    return {"n": n, **s} if n else {"n": 0}
 
 
 def closed_loop(mpcc, scenario, seed: int, steps: int, world: WorldConfig, record: bool):
@@ -145,13 +144,12 @@ def run(args, kind: str) -> int:
     s_u = _stats(update_ms)
     ratio = s_o["p50"] / s_c["p50"] if s_c.get("p50") else float("nan")
     g = np.asarray(gaps)
+    gap = summary(g, ("p50", "p95", "max"), empty=None)
     out = {"scenario": scenario.name, "seed": args.seed, "solver": config.solver, "steps": len(records),
            "closed_loop": info, "update_ms": s_u, "solve_ms": {config.solver: s_c, "opti_ipopt": s_o},
            "ratio_opti_over_chosen_p50": ratio, "failures": {config.solver: fail_c, "opti_ipopt": fail_o},
            "open_loop_cost_gap": {"aggregate": (j_chosen - j_opti) / max(abs(j_opti), 1e-9),
-                                  "median": float(np.median(g)) if g.size else None,
-                                  "p95": float(np.percentile(g, 95)) if g.size else None,
-                                  "max": float(g.max()) if g.size else None}}
+                                  "median": gap["p50"], "p95": gap["p95"], "max": gap["max"]}}
     print(f"{'':24s}{'p50 ms':>9s}{'p95 ms':>9s}{'max ms':>9s}")
     print(f"{'whole MPCC update':24s}{s_u['p50']:9.2f}{s_u['p95']:9.2f}{s_u['max']:9.2f}")
     print(f"{config.solver + ' solve':24s}{s_c['p50']:9.2f}{s_c['p95']:9.2f}{s_c['max']:9.2f}")

@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from common.stats import summary
+
 SUCCESS = "success"
 TIMEOUT = "timeout"
 ERROR = "error"      # the run raised (a bug): kept in the record, counted in `errors`
@@ -41,13 +43,9 @@ def is_collision(clearance_m: np.ndarray) -> bool:
 
 
 def timing_stats(samples_ms) -> dict:
-    """{mean, std, p50, p95, max} [ms] of wall-time samples; NaN-free zeros when there are none."""
-    x = np.asarray(samples_ms, dtype=float).ravel()
-    if x.size == 0:
-        return {"mean": 0.0, "std": 0.0, "p50": 0.0, "p95": 0.0, "max": 0.0, "count": 0}
-    return {"mean": float(np.mean(x)), "std": float(np.std(x)),
-            "p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)),
-            "max": float(np.max(x)), "count": int(x.size)}
+    """{mean, std, p50, p95, max, count} [ms] of wall-time samples; NaN-free zeros when there
+    are none."""
+    return summary(samples_ms, ("mean", "std", "p50", "p95", "max", "count"))
 
 
 @dataclass
@@ -96,10 +94,7 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
         "timeouts": sum(1 for r in records if r.outcome == TIMEOUT),
         "errors": sum(1 for r in records if r.outcome == ERROR),
         "finished": int(durations.size),
-        "task_duration_s": {
-            "mean": float(np.mean(durations)) if durations.size else None,
-            "std": float(np.std(durations)) if durations.size else None,
-        },
+        "task_duration_s": summary(durations, ("mean", "std"), empty=None),
         "min_clearance_m": float(min(clear)) if clear else None,
         "min_clearance_m_mean": float(np.mean(clear)) if clear else None,
         "compute_ms": {},

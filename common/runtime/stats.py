@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.stats import summary
+
 
 class TimingWindow:
     """Compute times (seconds) of the ticks of one window; summarised in milliseconds."""
@@ -18,12 +20,7 @@ class TimingWindow:
 
     def summary_ms(self) -> dict[str, float]:
         """{"mean", "p50", "p95", "max"} of the window's compute times in ms (zeros if empty)."""
-        if not self._compute_s:
-            return {"mean": 0.0, "p50": 0.0, "p95": 0.0, "max": 0.0}
-        ms = np.asarray(self._compute_s) * 1e3
-        p50, p95 = np.percentile(ms, [50, 95])
-        return {"mean": float(ms.mean()), "p50": float(p50), "p95": float(p95),
-                "max": float(ms.max())}
+        return summary(self._compute_s, ("mean", "p50", "p95", "max"), scale=1e3)
 
     def reset(self) -> None:
         self._compute_s.clear()
@@ -31,7 +28,5 @@ class TimingWindow:
 
 def percentiles_us(samples_s: list[float] | np.ndarray, qs=(50, 99)) -> dict[str, float]:
     """Percentiles of durations given in seconds, in microseconds: {"p50_us": .., "p99_us": ..}."""
-    us = np.asarray(samples_s, dtype=float) * 1e6
-    if us.size == 0:
-        return {f"p{q}_us": float("nan") for q in qs}
-    return {f"p{q}_us": float(v) for q, v in zip(qs, np.percentile(us, qs))}
+    stats = summary(samples_s, [f"p{q}" for q in qs], scale=1e6, empty=float("nan"))
+    return {f"{name}_us": value for name, value in stats.items()}
