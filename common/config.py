@@ -138,25 +138,36 @@ def load(cls: type, data: dict | None, *, _prefix: str = "") -> Any:
     return obj
 
 
-def load_yaml(cls: type, path: str | Path, *, section: str | None = None) -> Any:
-    """Load `cls` from a YAML file (optionally one top-level section of it)."""
-    path = Path(path)
+def read_yaml(path: str | Path) -> Any:
+    """The parsed contents of a YAML file ({} for an empty one). A file that cannot be read or
+    is not valid YAML is a ConfigError naming the file."""
     try:
-        text = path.read_text()
+        text = Path(path).read_text()
     except OSError as exc:
         raise ConfigError("", f"cannot read: {exc.strerror}", str(path)) from None
     try:
-        data = yaml.safe_load(text) or {}
+        return yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
         raise ConfigError("", f"not valid YAML: {exc}", str(path)) from None
+
+
+def _load_from(cls: type, data: Any, source: str) -> Any:
+    """`load(cls, data)` with `source` (the file the data came from) named in an error."""
+    try:
+        return load(cls, data)
+    except ConfigError as exc:
+        raise ConfigError(exc.path, exc.reason, source) from None
+
+
+def load_yaml(cls: type, path: str | Path, *, section: str | None = None) -> Any:
+    """Load `cls` from a YAML file (optionally one top-level section of it)."""
+    path = Path(path)
+    data = read_yaml(path)
     if section is not None:
         if not isinstance(data, dict):
             raise ConfigError("", "expected a mapping at the top", str(path))
         data = data.get(section) or {}
-    try:
-        return load(cls, data)
-    except ConfigError as exc:
-        raise ConfigError(exc.path, exc.reason, str(path)) from None
+    return _load_from(cls, data, str(path))
 
 
 def parse_pairs(items: Iterable[str], what: str, form: str = "KEY=VALUE",
@@ -225,18 +236,8 @@ def load_layered(cls: type, path: str | Path | None, overrides: dict | None = No
     source = ""
     if path is not None:
         source = str(path)
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise ConfigError("", f"cannot read: {exc.strerror}", source) from None
-        try:
-            data = yaml.safe_load(text) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError("", f"not valid YAML: {exc}", source) from None
+        data = read_yaml(path)
         if not isinstance(data, dict):
             raise ConfigError("", "expected a mapping at the top", source)
     data = {**data, **{k: v for k, v in (overrides or {}).items() if v is not None}}
-    try:
-        return load(cls, data)
-    except ConfigError as exc:
-        raise ConfigError(exc.path, exc.reason, source) from None
+    return _load_from(cls, data, source)

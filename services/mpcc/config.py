@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.config import ConfigError, bounded, choice, load, load_yaml
+from common.config import ConfigError, bounded, choice, load, load_yaml, read_yaml
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("mpcc.yaml")
 
@@ -104,14 +104,8 @@ class MpccConfig:
 def load_config(path: str | Path | None = None, **overrides) -> MpccConfig:
     """Load the MPCC config from `path` (default: services/mpcc/mpcc.yaml), top-level keys
     overridden by `overrides` (e.g. solver='ipopt'). Raises ConfigError naming a bad field."""
-    import yaml
-
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
     if not overrides:
         return load_yaml(MpccConfig, path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise ConfigError("", f"cannot read: {exc.strerror}", str(path)) from None
-    data = {**data, **overrides}
+    data = {**read_yaml(path), **overrides}
     return load(MpccConfig, data)
