@@ -49,7 +49,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import shutil
 import signal
 import sys
@@ -199,98 +198,67 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             stop_event: threading.Event, with_guidance: bool) -> dict:
     """Run the mission with markers and return {latency_ms, services, ...} (see module doc)."""
     from common import keys
-    from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
-                                 PedestrianPredictions, RobotState, ServiceDiagnostics,
+    from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions,
                                  VelocityCommand)
-    from orchestration.diagnostics import DiagCollector
-    from orchestration.mission import reference_path_msg, wait_ready
+    from orchestration.mission import run_mission
 
-    diag = DiagCollector()
-    watch = link.liveliness()
-    diag_inbox = link.subscribe(f"{keys.DIAG_PREFIX}/**", ServiceDiagnostics)
-    states = link.subscribe(keys.ROBOT_STATE, RobotState)
     pred_tap = link.tap(keys.PEDS_PREDICTIONS)
     cmd_tap = link.tap(keys.ROBOT_CMD) if with_guidance else None
     plan_tap = link.tap(keys.MPCC_PLAN)
     guid_tap = link.tap(keys.GUIDANCE_TRAJECTORIES) if with_guidance else None
-    publish_det = link.publisher(keys.PEDS_DETECTIONS)
-    publish_path = link.publisher(keys.PATH_REFERENCE)
-    ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, watch=watch,
-                         diag_inbox=diag_inbox, stop_event=stop_event)
-
-    peds = scenario.instantiate(seed)
-    ids = np.arange(peds.count, dtype=np.int64)
     rng = np.random.default_rng([seed, 4242])
     tracker = LatencyTracker(with_guidance)
     mpcc_period_s = 1.0 / (group.specs["mpcc"].rate_hz or 20.0)
-    det_period_s = 0.05
-    t0 = time.time()
-    next_det, next_path = t0, t0
-    next_marker = t0 + warmup_s
-    markers = 0
-    robot_xy = np.zeros(2)
-    decode_errors = 0
-    last_poll = t0
-    while not stop_event.is_set():
-        now = time.time()
-        if now >= next_det:
-            det_ids, det_xy = ids, peds.detect(now - t0)
-            if markers < trials and now >= next_marker:
-                for s in states.take():
-                    robot_xy = np.array([s.x_m, s.y_m])
-                marker_id = MARKER_ID_BASE + markers
-                det_ids = np.append(ids, np.int64(marker_id))
-                det_xy = np.vstack([det_xy, [robot_xy[0] + MARKER_AHEAD_M, MARKER_SIDE_M]])
-                tracker.start(Trial(marker_id, now))
-                markers += 1
-                next_marker = now + interval_s + rng.uniform(0.0, mpcc_period_s)
-            publish_det(PedestrianDetections(stamp_s=now, ids=det_ids, positions_m=det_xy))
-            next_det += det_period_s * max(1, math.floor((now - next_det) / det_period_s) + 1)
-        if now >= next_path:
-            publish_path(reference_path_msg(scenario, world, now))
-            next_path += 1.0
-        # arrivals, in stream order: predictions before guidance before commands (a later
-        # stage's message is only matched against an earlier stage's arrival time)
+    marks = {"count": 0, "next_t_s": warmup_s, "robot_xy_m": np.zeros(2), "decode_errors": 0}
+
+    def marker(t_s: float, stamp_s: float, robot_xy_m):
+        """The next marker, 6 m ahead of the robot and off the road, when one is due."""
+        if marks["count"] >= trials or t_s < marks["next_t_s"]:
+            return None
+        if robot_xy_m is not None:
+            marks["robot_xy_m"] = robot_xy_m
+        marker_id = MARKER_ID_BASE + marks["count"]
+        tracker.start(Trial(marker_id, stamp_s))
+        marks["count"] += 1
+        marks["next_t_s"] = t_s + interval_s + rng.uniform(0.0, mpcc_period_s)
+        return ([marker_id], [[marks["robot_xy_m"][0] + MARKER_AHEAD_M, MARKER_SIDE_M]])
+
+    def decoded(tap, msg_type):
+        out, errors = _decoded(tap, msg_type)
+        marks["decode_errors"] += errors
+        return out
+
+    def arrivals(_t_s: float) -> bool:
+        """Follow the markers' arrivals; true once every marker is complete or lost."""
+        # in stream order: predictions before guidance before commands (a later stage's
+        # message is only matched against an earlier stage's arrival time)
         if any(tr.t_pred is None for tr in tracker.open):
-            preds, errors = _decoded(pred_tap, PedestrianPredictions)
-            decode_errors += errors
-            for p, t_rx in preds:
+            for p, t_rx in decoded(pred_tap, PedestrianPredictions):
                 tracker.predictions(p.ids, float(p.stamp_s), t_rx)
         else:
             pred_tap.take()   # nothing to look for: do not decode
         if guid_tap is not None:
-            guids, errors = _decoded(guid_tap, GuidanceTrajectories)
-            decode_errors += errors
-            for g, t_rx in guids:
+            for g, t_rx in decoded(guid_tap, GuidanceTrajectories):
                 tracker.guidance(float(g.predictions_stamp_s), t_rx)
-        plans, errors = _decoded(plan_tap, MpccPlan)
-        decode_errors += errors
-        for plan, t_rx in plans:
+        for plan, t_rx in decoded(plan_tap, MpccPlan):
             tracker.plan(float(plan.predictions_stamp_s), t_rx)
         if cmd_tap is not None:
-            cmds, errors = _decoded(cmd_tap, VelocityCommand)
-            decode_errors += errors
-            for c, t_rx in cmds:
+            for c, t_rx in decoded(cmd_tap, VelocityCommand):
                 tracker.command(float(c.stamp_s), t_rx)
         tracker.expire(time.time())
-        diag.add(diag_inbox.take())
-        if now - last_poll > 0.5:
-            last_poll = now
-            group.check_running()
-        if markers >= trials and not tracker.open:
-            break
-        due = min(next_det, next_path)
-        # wake for the next publication, or every 10 ms to read arrivals (their times are
-        # taken on arrival, not here, so reading late does not bias the figures)
-        stop_event.wait(min(max(0.0, due - time.time()), 0.01))
-    end = time.time()
-    diag.add(diag_inbox.take())
+        return marks["count"] >= trials and not tracker.open
+
+    # wake every 10 ms to read arrivals (their times are taken on arrival, not here, so
+    # reading late does not bias the figures)
+    mission = run_mission(group, link, scenario, seed, world=world,
+                          ready_timeout_s=ready_timeout_s, stop_event=stop_event,
+                          on_step=arrivals, extra_detections=marker, poll_s=0.01)
     return {
         "latency_ms": tracker.results(),
-        "trials": markers, "completed": sum(t.t_cmd is not None for t in tracker.trials),
-        "lost": tracker.lost, "decode_errors": decode_errors, "ready_s": ready_s,
-        "mission_s": end - t0, "services": diag.summary(since_s=t0, until_s=end),
-        "tracker": tracker,
+        "trials": marks["count"], "completed": sum(t.t_cmd is not None for t in tracker.trials),
+        "lost": tracker.lost, "decode_errors": marks["decode_errors"],
+        "ready_s": mission.ready_s, "mission_s": mission.end_s - mission.t0_s,
+        "services": mission.services, "tracker": tracker,
     }
 
 

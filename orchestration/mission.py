@@ -139,8 +139,11 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
                 path_period_s: float = 1.0, ready_timeout_s: float = 90.0,
                 ready_inputs: dict | None = None, with_ids: bool = True,
                 grace_s: float = 3.0, plan_every: int = 0,
-                on_step: Callable[[float], None] | None = None,
+                on_step: Callable[[float], bool | None] | None = None,
                 on_start: Callable[[float], None] | None = None,
+                extra_detections: Callable[[float, float, np.ndarray | None],
+                                           tuple[np.ndarray, np.ndarray] | None] | None = None,
+                poll_s: float | None = None,
                 stop_event: threading.Event | None = None,
                 tolerate_exits: Iterable[str] = ()) -> MissionResult:
     """Wait until the group is ready, start the mission at t0 and observe it to its end.
@@ -150,9 +153,15 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     the scenario) and published on peds/detections, stamped t; the reference path at t0 and
     every `path_period_s`. Robot states are judged by a `RunObserver` as they arrive. The
     mission ends at success, at a state past the time limit, `grace_s` after the time limit in
-    wall time (no states: judged a timeout), or when `stop_event` is set. `on_step(t - t0)` is
-    called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0
-    keeps every N-th MpccPlan (plots).
+    wall time (no states: judged a timeout), when `stop_event` is set or when `on_step` returns
+    true (both judged interrupted).
+
+    Hooks: `on_step(t - t0)` is called at every wake-up (fault injection, reading other
+    streams); `on_start(ready_s)` once at t0; `extra_detections(t - t0, stamp_s, robot_xy_m)`
+    at each detection slot may return (ids, positions_m) added to that message (the latency
+    bench's markers; `robot_xy_m` is the last judged robot position, None before the first).
+    The loop wakes at the detection slots, and with `poll_s` [s] at least that often in
+    between. `plan_every` > 0 keeps every N-th MpccPlan (plots).
     A service that exits during the mission raises OrchestraError, unless it is named in
     `tolerate_exits` (fault tests that kill one on purpose); its figures then end with it.
     """
@@ -178,36 +187,45 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     states_inbox.take()          # states from before t0 are not part of the run
     period_s = 1.0 / detection_rate_hz
     start_mono = time.monotonic()
-    slot = 0
+    slot = 0                     # the next detection slot is at start_mono + slot * period_s
     sent = paths = received = 0
     plans: list = []
     plan_count = 0
     last_path_s = -math.inf
     last_poll = start_mono
     while True:
+        mono = time.monotonic()
         now = time.time()
         t = now - t0
-        publish_det(PedestrianDetections(stamp_s=now, ids=ids, positions_m=peds.detect(t)))
-        sent += 1
-        if now - last_path_s >= path_period_s - 1e-6:
-            publish_path(reference_path_msg(scenario, world, now))
-            last_path_s = now
-            paths += 1
         states = states_inbox.take()
         received += len(states)
         for s in sorted(states, key=lambda s: s.stamp_s):
             observer.add_state(s)
+        if mono >= start_mono + slot * period_s:
+            det_ids, det_xy = ids, peds.detect(t)
+            if extra_detections is not None:
+                robot_xy = np.asarray(observer.states[-1][:2]) if observer.states else None
+                extra = extra_detections(t, now, robot_xy)
+                if extra is not None:
+                    det_ids = np.concatenate([det_ids, np.asarray(extra[0], dtype=np.int64)])
+                    det_xy = np.vstack([det_xy, np.reshape(extra[1], (-1, 2))])
+            publish_det(PedestrianDetections(stamp_s=now, ids=det_ids, positions_m=det_xy))
+            sent += 1
+            slot = max(slot + 1, math.floor((mono - start_mono) / period_s) + 1)
+        if now - last_path_s >= path_period_s - 1e-6:
+            publish_path(reference_path_msg(scenario, world, now))
+            last_path_s = now
+            paths += 1
         diag.add(diag_inbox.take())
         if plans_inbox is not None:
             for p in plans_inbox.take():
                 if plan_count % plan_every == 0 and p.stamp_s >= t0:
                     plans.append((float(p.stamp_s) - t0, p))
                 plan_count += 1
-        if on_step is not None:
-            on_step(t)
+        ended = bool(on_step(t)) if on_step is not None else False
         if observer.done:
             break
-        if stop_event.is_set():   # before the exit check: a Ctrl-C reaches the services too
+        if ended or stop_event.is_set():   # before the exit check: a Ctrl-C reaches the services too
             observer.give_up(INTERRUPTED)
             break
         mono = time.monotonic()
@@ -223,8 +241,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
         if t > scenario.time_limit_s + grace_s:
             observer.give_up(TIMEOUT)
             break
-        slot = max(slot + 1, math.floor((mono - start_mono) / period_s) + 1)
-        stop_event.wait(max(0.0, start_mono + slot * period_s - time.monotonic()))
+        wait_s = start_mono + slot * period_s - time.monotonic()
+        stop_event.wait(max(0.0, wait_s if poll_s is None else min(wait_s, poll_s)))
     end = time.time()
     diag.add(diag_inbox.take())
     services = diag.summary(since_s=t0, until_s=end)
