@@ -50,7 +50,6 @@ import argparse
 import dataclasses
 import json
 import shutil
-import signal
 import sys
 import tempfile
 import threading
@@ -59,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cli.signals import stop_on_signals
 from common.config import ConfigError, WorldConfig, load_yaml
 from common.placement import LOCAL_PLACEMENT
 from common.stats import summary
@@ -325,9 +325,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
 
     keep_logs = args.log_dir is not None
     log_root = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-lat-"))
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     print(f"gmpcc bench latency: {args.method}, {base.name} seed {args.seed}, {args.launches} "
           f"launch(es) x {args.trials} trials every ~{args.interval:g} s", file=sys.stderr,
           flush=True)
@@ -347,8 +345,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
         print(f"gmpcc bench latency: {exc}\nlogs kept in {log_root}", file=sys.stderr)
         return 3
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     if not launches:
         print("gmpcc bench latency: interrupted", file=sys.stderr)
         return 3

@@ -41,10 +41,10 @@ import shutil
 import signal
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
+from cli.signals import stop_on_signals
 from common.config import ConfigError, WorldConfig, load_yaml, parse_pairs
 from common.placement import LOCAL_PLACEMENT, load_placement
 from common.registry import METHOD_SERVICES
@@ -245,9 +245,7 @@ def run(args: argparse.Namespace) -> int:
                               options=plan["options"], factories=plan["factories"],
                               world=args.world)
     group = ServiceGroup(specs, namespace, log_dir)
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     say(f"gmpcc demo: {scenario.name}, method {args.method}, seed {args.seed}: starting "
         f"{', '.join(plan['names'])} (namespace {namespace}, logs {log_dir})")
@@ -272,8 +270,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"gmpcc demo: logs kept in {log_dir}", file=sys.stderr)
         return EXIT_SERVICES
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     if mission is None:   # interrupted before the mission started
         print("gmpcc demo: interrupted", file=sys.stderr)
         return EXIT_SERVICES

@@ -11,13 +11,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import signal
 import sys
-import threading
 import time
 
 import numpy as np
 
+from cli.signals import stop_on_signals
 from common import codec, keys
 from common.runtime.session import add_zenoh_arguments, open_session
 from common.runtime.tap import Tap
@@ -73,9 +72,7 @@ def decode_sample(namespace: str, key: str, payload: bytes):
 
 
 def run(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop, _restore = stop_on_signals()
     expr = full_key(args.ns, args.key)
     shown = 0
     with open_session(args) as session:

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import threading
 import time
 from collections import deque
 
 import numpy as np
 
 from cli.echo import full_key
+from cli.signals import stop_on_signals
 from common.runtime.session import add_zenoh_arguments, open_session
 from common.runtime.tap import Tap
 
@@ -43,9 +42,7 @@ def rate_stats(arrivals_s) -> dict | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop, _restore = stop_on_signals()
     expr = full_key(args.ns, args.key)
     arrivals: deque = deque(maxlen=max(2, args.window))
     reports = 0

@@ -22,13 +22,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import signal
 import sys
-import threading
 import time
 
 import numpy as np
 
+from cli.signals import stop_on_signals
 from common import keys
 from common.config import ConfigError
 from common.messages import PedestrianDetections
@@ -93,9 +92,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"gmpcc inject: {exc}", file=sys.stderr)
         return 2
 
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     from common.runtime.client import Client   # zenoh only once the arguments are good
     sent = 0
     try:
@@ -119,7 +116,6 @@ def run(args: argparse.Namespace) -> int:
                 slot = max(slot + 1, math.floor((now - start_mono) / period_s) + 1)
                 stop.wait(max(0.0, start_mono + slot * period_s - time.monotonic()))
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     print(f"gmpcc inject: stopped after {sent} messages", file=sys.stderr)
     return 0

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
+from cli.signals import stop_on_signals
 from common.config import ConfigError
 from common.placement import load_placement
 from orchestration.processes import stop_processes
@@ -57,9 +56,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"gmpcc launch: not placed on {host}: {', '.join(unknown)}", file=sys.stderr)
             return 2
         names = wanted
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop, _restore = stop_on_signals()
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)

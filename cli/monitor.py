@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 import time
 
+from cli.signals import stop_on_signals
 from common import codec, keys
 from common import messages as m
 from common.runtime.session import add_zenoh_arguments, open_session
@@ -112,9 +111,7 @@ def render_table(snapshot: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop, _restore = stop_on_signals()
     state = MonitorState(args.ns)
     with open_session(args) as session:
         watch = LivelinessWatch(session, f"{args.ns}/{keys.ALIVE_PREFIX}/**")

@@ -7,10 +7,9 @@ Default listen endpoint tcp/127.0.0.1:7447 (loopback only; pass --listen to open
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 
+from cli.signals import stop_on_signals
 from common.runtime.session import SessionOptions, add_zenoh_arguments, open_session
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -21,9 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop, _restore = stop_on_signals()
     listen = tuple(args.listen or ()) or (() if args.zenoh_config else (DEFAULT_ROUTER_ENDPOINT,))
     opts = SessionOptions(mode="router", connect=tuple(args.connect or ()), listen=listen,
                           config_file=args.zenoh_config,
