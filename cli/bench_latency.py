@@ -58,9 +58,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cli.demo import METHODS, add_mission_arguments, mission_setup, timing_table
 from cli.signals import stop_on_signals
-from common.config import ConfigError, WorldConfig, load_yaml
-from common.placement import LOCAL_PLACEMENT
+from common.config import ConfigError, WorldConfig
 from common.stats import summary
 
 MARKER_ID_BASE = 900_000_000    # far from the detector's ids and the predictor's anonymous ids
@@ -71,7 +71,7 @@ PATH_LENGTH_M = 1000.0          # the robot never reaches the end during a bench
 
 
 def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> None:
-    parser.add_argument("--method", choices=("guidance", "lmpcc"), default="guidance")
+    parser.add_argument("--method", choices=METHODS, default="guidance")
     parser.add_argument("--scenario", default="random-8", metavar="NAME|FILE",
                         help="pedestrians that load the planners (default %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
@@ -84,17 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
                         help="time between markers, plus jitter (default %(default)s)")
     parser.add_argument("--warmup", type=float, default=2.0, metavar="S",
                         help="mission time before the first marker (default %(default)s)")
-    parser.add_argument("--rates", default="", metavar="SERVICE=HZ,...",
-                        help="tick rates over the placement's")
-    parser.add_argument("--placement", default=str(LOCAL_PLACEMENT), metavar="FILE")
-    parser.add_argument("--config", action="append", default=[], metavar="SERVICE=FILE")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="SERVICE.KEY=VALUE")
-    parser.add_argument("--factory", action="append", default=[],
-                        metavar="SERVICE=MODULE:FUNCTION")
-    parser.add_argument("--world", default=None, metavar="FILE")
-    parser.add_argument("--ready-timeout", type=float, default=120.0, metavar="S")
-    parser.add_argument("--log-dir", default=None, metavar="DIR")
+    add_mission_arguments(parser)
     parser.add_argument("--json", metavar="PATH", help="write the results here")
 
 
@@ -302,7 +292,6 @@ def _service_rows(services: dict, names: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace, kind: str = "latency") -> int:
-    from cli.demo import plan_services, timing_table
     from orchestration.processes import OrchestraError
     from sim.scenarios import load_scenario
 
@@ -314,11 +303,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
         scenario = dataclasses.replace(
             base, reference_path=[(0.0, 0.0), (PATH_LENGTH_M, 0.0)],
             time_limit_s=min(3600.0, args.warmup + args.trials * (args.interval + 0.1) + 60.0))
-        world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
-        world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
-        plan = plan_services(args.method, scenario, world, placement=args.placement,
-                             rates=args.rates, configs=args.config, factories=args.factory,
-                             overrides=args.overrides)
+        world, plan = mission_setup(args, scenario)
     except ConfigError as exc:
         print(f"gmpcc bench latency: {exc}", file=sys.stderr)
         return 2

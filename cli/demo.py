@@ -62,11 +62,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="the run's seed (default %(default)s)")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     p.add_argument("--plot", metavar="PATH", help="draw the run (top view) into a PNG")
+    add_mission_arguments(p)
+    p.add_argument("--detection-rate", type=float, default=20.0, metavar="HZ",
+                   help="rate of the injected detections (default %(default)s)")
+    p.add_argument("--no-ids", action="store_true",
+                   help="detections without ids (the predictor associates)")
+    p.add_argument("--plans-every", type=int, default=10, metavar="N",
+                   help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="only the summary")
+
+
+def add_mission_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a mission's service processes (`gmpcc demo`, `gmpcc bench latency`)."""
     p.add_argument("--rates", default="", metavar="SERVICE=HZ,...",
                    help="tick rates over the placement's, e.g. guidance=10,mpcc=20")
     p.add_argument("--placement", default=str(LOCAL_PLACEMENT), metavar="FILE",
                    help="rates, configs and options of the services (endpoints and namespace "
-                        "are the demo's own; default deploy/local.yaml)")
+                        "are the mission's own; default deploy/local.yaml)")
     p.add_argument("--config", action="append", default=[], metavar="SERVICE=FILE",
                    help="a service's config YAML (repeatable)")
     p.add_argument("--set", dest="overrides", action="append", default=[],
@@ -75,19 +87,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--factory", action="append", default=[], metavar="SERVICE=MODULE:FUNCTION",
                    help="build SERVICE with another factory (test stand-ins; repeatable)")
     p.add_argument("--world", default=None, metavar="FILE", help="WorldConfig YAML")
-    p.add_argument("--detection-rate", type=float, default=20.0, metavar="HZ",
-                   help="rate of the injected detections (default %(default)s)")
-    p.add_argument("--no-ids", action="store_true",
-                   help="detections without ids (the predictor associates)")
     p.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
                    help="longest wait for every service to be alive and linked "
                         "(default %(default)s)")
-    p.add_argument("--plans-every", type=int, default=10, metavar="N",
-                   help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
                    help="keep the services' logs here (default: a temporary folder, removed "
                         "after a successful run)")
-    p.add_argument("--quiet", action="store_true", help="only the summary")
+
+
+def mission_setup(args: argparse.Namespace, scenario) -> tuple[WorldConfig, dict]:
+    """The world of a mission (`--world` or the default, with the scenario's road width) and
+    its services' plan from the options of `add_mission_arguments` (`plan_services`); raises
+    ConfigError naming a bad item."""
+    world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
+    world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
+    plan = plan_services(args.method, scenario, world, placement=args.placement,
+                         rates=args.rates, configs=args.config, factories=args.factory,
+                         overrides=args.overrides)
+    return world, plan
 
 
 def parse_rates(text: str) -> dict[str, float]:
@@ -223,11 +240,7 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     try:
         scenario = load_scenario(args.scenario)
-        world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
-        world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
-        plan = plan_services(args.method, scenario, world, placement=args.placement,
-                             rates=args.rates, configs=args.config, factories=args.factory,
-                             overrides=args.overrides)
+        world, plan = mission_setup(args, scenario)
         if not args.detection_rate > 0:
             raise ConfigError("--detection-rate", "must be positive")
     except ConfigError as exc:
