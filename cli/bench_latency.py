@@ -202,7 +202,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     marks = {"count": 0, "next_t_s": warmup_s, "robot_xy_m": np.zeros(2), "decode_errors": 0}
 
     def marker(t_s: float, stamp_s: float, robot_xy_m):
-        """The next marker, 6 m ahead of the robot and off the road, when one is due."""
+        """The next marker (ahead of the robot, off the road), when one is due."""
         if marks["count"] >= trials or t_s < marks["next_t_s"]:
             return None
         if robot_xy_m is not None:

@@ -12,7 +12,8 @@ default road when it has no path, so the bridge, not the planner, gates the star
 cannot drive before the pedestrians walk: the run starts like the lockstep simulation's, at
 t = 0.
 
-    specs, me = loopback_plan(METHOD_SERVICES["guidance"], rates_hz={"guidance": 10}, options=...)
+    specs, me = loopback_plan(registry.METHOD_SERVICES["guidance"], rates_hz={"guidance": 10},
+                              options=...)
     group = ServiceGroup(specs, namespace, log_dir)
     with Client(group.client_options(listen=(me,)), namespace) as link, group:  # stopped on exit
         result = run_mission(group, link, scenario, seed)
@@ -225,7 +226,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
         ended = bool(on_step(t)) if on_step is not None else False
         if observer.done:
             break
-        if ended or stop_event.is_set():   # before the exit check: a Ctrl-C reaches the services too
+        # before the exit check: a Ctrl-C reaches the services too
+        if ended or stop_event.is_set():
             observer.give_up(INTERRUPTED)
             break
         mono = time.monotonic()
