@@ -9,12 +9,14 @@ the counts (guards, connectors, trajectories, failures, selected-ID switches).
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 import numpy as np
 
-from common.config import WorldConfig, to_dict
+from common.config import ConfigError, WorldConfig, parse_pairs, to_dict
 from common.messages import PedestrianPredictions, ReferencePath, RobotState
+from common.stats import summary
 from sim.scenarios import load_scenario
 
 STAGES = ("obstacles", "goal", "prm", "search", "smoothing", "selection", "total")
@@ -31,16 +33,6 @@ def add_arguments(parser, kind: str) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="top-level guidance overrides, YAML values (e.g. multi_goal=true max_samples=60)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
-
-
-def _overrides(items: list[str]) -> dict:
-    import yaml
-
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
 
 
 def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, config) -> dict:
@@ -97,12 +89,10 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
     c = np.asarray(cpu_ms)
     return {
         "scenario": name, "runs": runs, "iterations": iterations,
-        "compute_ms": {"p50": float(np.percentile(w, 50)), "p95": float(np.percentile(w, 95)),
-                       "max": float(w.max()), "mean": float(w.mean())},
+        "compute_ms": summary(w, ("p50", "p95", "max", "mean")),
         # CPU time of the planner's thread: on a shared machine wall time includes waiting for a core
-        "cpu_ms": {"p50": float(np.percentile(c, 50)), "p95": float(np.percentile(c, 95)),
-                   "max": float(c.max()), "mean": float(c.mean())},
-        "stage_ms_p50": {s: float(np.percentile(v_, 50)) for s, v_ in stage_ms.items()},
+        "cpu_ms": summary(c, ("p50", "p95", "max", "mean")),
+        "stage_ms_p50": {s: summary(v_, ("p50",))["p50"] for s, v_ in stage_ms.items()},
         "stage_ms_mean": {s: float(np.mean(v_)) for s, v_ in stage_ms.items()},
         "mean_counts": {c: float(np.mean(v_)) for c, v_ in counts.items()},
         "failures": int(failures), "selected_id_switches": int(switches),
@@ -112,7 +102,12 @@ def run_scenario(name: str, runs: int, seed: int, steps: int, warmup: int, confi
 def run(args, kind: str) -> int:
     from services.guidance.config import load_config
 
-    config = load_config(args.config, **_overrides(args.set))
+    try:
+        config = load_config(args.config, **parse_pairs(args.set, "--set", "FIELD=VALUE",
+                                                         yaml_values=True))
+    except ConfigError as exc:
+        print(f"gmpcc bench guidance: {exc}", file=sys.stderr)
+        return 2
     results = []
     print(f"guidance bench: N_PRM {config.horizon_steps}, max_samples {config.max_samples}, "
           f"multi_goal {config.multi_goal}, propagation {config.propagation}; oracle predictions, "

@@ -49,9 +49,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import shutil
-import signal
 import sys
 import tempfile
 import threading
@@ -60,8 +58,10 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import ConfigError, WorldConfig, load_yaml
-from common.placement import LOCAL_PLACEMENT
+from cli.demo import METHODS, add_mission_arguments, mission_setup, timing_table
+from cli.signals import stop_on_signals
+from common.config import ConfigError, WorldConfig
+from common.stats import summary
 
 MARKER_ID_BASE = 900_000_000    # far from the detector's ids and the predictor's anonymous ids
 MARKER_AHEAD_M = 6.0
@@ -71,7 +71,7 @@ PATH_LENGTH_M = 1000.0          # the robot never reaches the end during a bench
 
 
 def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> None:
-    parser.add_argument("--method", choices=("guidance", "lmpcc"), default="guidance")
+    parser.add_argument("--method", choices=METHODS, default="guidance")
     parser.add_argument("--scenario", default="random-8", metavar="NAME|FILE",
                         help="pedestrians that load the planners (default %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
@@ -84,27 +84,14 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
                         help="time between markers, plus jitter (default %(default)s)")
     parser.add_argument("--warmup", type=float, default=2.0, metavar="S",
                         help="mission time before the first marker (default %(default)s)")
-    parser.add_argument("--rates", default="", metavar="SERVICE=HZ,...",
-                        help="tick rates over the placement's")
-    parser.add_argument("--placement", default=str(LOCAL_PLACEMENT), metavar="FILE")
-    parser.add_argument("--config", action="append", default=[], metavar="SERVICE=FILE")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="SERVICE.KEY=VALUE")
-    parser.add_argument("--factory", action="append", default=[],
-                        metavar="SERVICE=MODULE:FUNCTION")
-    parser.add_argument("--world", default=None, metavar="FILE")
-    parser.add_argument("--ready-timeout", type=float, default=120.0, metavar="S")
-    parser.add_argument("--log-dir", default=None, metavar="DIR")
+    add_mission_arguments(parser)
     parser.add_argument("--json", metavar="PATH", help="write the results here")
 
 
 def _stats_ms(samples_s: list[float]) -> dict:
-    x = np.asarray(samples_s, dtype=float) * 1e3
-    if x.size == 0:
-        return {"p50": None, "p95": None, "mean": None, "min": None, "max": None, "count": 0}
-    p50, p95 = np.percentile(x, [50, 95])
-    return {"p50": float(p50), "p95": float(p95), "mean": float(x.mean()), "min": float(x.min()),
-            "max": float(x.max()), "count": int(x.size)}
+    """p50, p95, mean, min, max [ms] and count of latencies [s] (None each without samples)."""
+    return summary(samples_s, ("p50", "p95", "mean", "min", "max", "count"), scale=1e3,
+                   empty=None)
 
 
 @dataclasses.dataclass
@@ -201,98 +188,67 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             stop_event: threading.Event, with_guidance: bool) -> dict:
     """Run the mission with markers and return {latency_ms, services, ...} (see module doc)."""
     from common import keys
-    from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianDetections,
-                                 PedestrianPredictions, RobotState, ServiceDiagnostics,
+    from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions,
                                  VelocityCommand)
-    from orchestration.diagnostics import DiagCollector
-    from orchestration.mission import reference_path_msg, wait_ready
+    from orchestration.mission import run_mission
 
-    diag = DiagCollector()
-    watch = link.liveliness()
-    diag_inbox = link.subscribe(f"{keys.DIAG_PREFIX}/**", ServiceDiagnostics)
-    states = link.subscribe(keys.ROBOT_STATE, RobotState)
     pred_tap = link.tap(keys.PEDS_PREDICTIONS)
     cmd_tap = link.tap(keys.ROBOT_CMD) if with_guidance else None
     plan_tap = link.tap(keys.MPCC_PLAN)
     guid_tap = link.tap(keys.GUIDANCE_TRAJECTORIES) if with_guidance else None
-    publish_det = link.publisher(keys.PEDS_DETECTIONS)
-    publish_path = link.publisher(keys.PATH_REFERENCE)
-    ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, watch=watch,
-                         diag_inbox=diag_inbox, stop_event=stop_event)
-
-    peds = scenario.instantiate(seed)
-    ids = np.arange(peds.count, dtype=np.int64)
     rng = np.random.default_rng([seed, 4242])
     tracker = LatencyTracker(with_guidance)
     mpcc_period_s = 1.0 / (group.specs["mpcc"].rate_hz or 20.0)
-    det_period_s = 0.05
-    t0 = time.time()
-    next_det, next_path = t0, t0
-    next_marker = t0 + warmup_s
-    markers = 0
-    robot_xy = np.zeros(2)
-    decode_errors = 0
-    last_poll = t0
-    while not stop_event.is_set():
-        now = time.time()
-        if now >= next_det:
-            det_ids, det_xy = ids, peds.detect(now - t0)
-            if markers < trials and now >= next_marker:
-                for s in states.take():
-                    robot_xy = np.array([s.x_m, s.y_m])
-                marker_id = MARKER_ID_BASE + markers
-                det_ids = np.append(ids, np.int64(marker_id))
-                det_xy = np.vstack([det_xy, [robot_xy[0] + MARKER_AHEAD_M, MARKER_SIDE_M]])
-                tracker.start(Trial(marker_id, now))
-                markers += 1
-                next_marker = now + interval_s + rng.uniform(0.0, mpcc_period_s)
-            publish_det(PedestrianDetections(stamp_s=now, ids=det_ids, positions_m=det_xy))
-            next_det += det_period_s * max(1, math.floor((now - next_det) / det_period_s) + 1)
-        if now >= next_path:
-            publish_path(reference_path_msg(scenario, world, now))
-            next_path += 1.0
-        # arrivals, in stream order: predictions before guidance before commands (a later
-        # stage's message is only matched against an earlier stage's arrival time)
+    marks = {"count": 0, "next_t_s": warmup_s, "robot_xy_m": np.zeros(2), "decode_errors": 0}
+
+    def marker(t_s: float, stamp_s: float, robot_xy_m):
+        """The next marker (ahead of the robot, off the road), when one is due."""
+        if marks["count"] >= trials or t_s < marks["next_t_s"]:
+            return None
+        if robot_xy_m is not None:
+            marks["robot_xy_m"] = robot_xy_m
+        marker_id = MARKER_ID_BASE + marks["count"]
+        tracker.start(Trial(marker_id, stamp_s))
+        marks["count"] += 1
+        marks["next_t_s"] = t_s + interval_s + rng.uniform(0.0, mpcc_period_s)
+        return ([marker_id], [[marks["robot_xy_m"][0] + MARKER_AHEAD_M, MARKER_SIDE_M]])
+
+    def decoded(tap, msg_type):
+        out, errors = _decoded(tap, msg_type)
+        marks["decode_errors"] += errors
+        return out
+
+    def arrivals(_t_s: float) -> bool:
+        """Follow the markers' arrivals; true once every marker is complete or lost."""
+        # in stream order: predictions before guidance before commands (a later stage's
+        # message is only matched against an earlier stage's arrival time)
         if any(tr.t_pred is None for tr in tracker.open):
-            preds, errors = _decoded(pred_tap, PedestrianPredictions)
-            decode_errors += errors
-            for p, t_rx in preds:
+            for p, t_rx in decoded(pred_tap, PedestrianPredictions):
                 tracker.predictions(p.ids, float(p.stamp_s), t_rx)
         else:
             pred_tap.take()   # nothing to look for: do not decode
         if guid_tap is not None:
-            guids, errors = _decoded(guid_tap, GuidanceTrajectories)
-            decode_errors += errors
-            for g, t_rx in guids:
+            for g, t_rx in decoded(guid_tap, GuidanceTrajectories):
                 tracker.guidance(float(g.predictions_stamp_s), t_rx)
-        plans, errors = _decoded(plan_tap, MpccPlan)
-        decode_errors += errors
-        for plan, t_rx in plans:
+        for plan, t_rx in decoded(plan_tap, MpccPlan):
             tracker.plan(float(plan.predictions_stamp_s), t_rx)
         if cmd_tap is not None:
-            cmds, errors = _decoded(cmd_tap, VelocityCommand)
-            decode_errors += errors
-            for c, t_rx in cmds:
+            for c, t_rx in decoded(cmd_tap, VelocityCommand):
                 tracker.command(float(c.stamp_s), t_rx)
         tracker.expire(time.time())
-        diag.add(diag_inbox.take())
-        if now - last_poll > 0.5:
-            last_poll = now
-            group.check_running()
-        if markers >= trials and not tracker.open:
-            break
-        due = min(next_det, next_path)
-        # wake for the next publication, or every 10 ms to read arrivals (their times are
-        # taken on arrival, not here, so reading late does not bias the figures)
-        stop_event.wait(min(max(0.0, due - time.time()), 0.01))
-    end = time.time()
-    diag.add(diag_inbox.take())
+        return marks["count"] >= trials and not tracker.open
+
+    # wake every 10 ms to read arrivals (their times are taken on arrival, not here, so
+    # reading late does not bias the figures)
+    mission = run_mission(group, link, scenario, seed, world=world,
+                          ready_timeout_s=ready_timeout_s, stop_event=stop_event,
+                          on_step=arrivals, extra_detections=marker, poll_s=0.01)
     return {
         "latency_ms": tracker.results(),
-        "trials": markers, "completed": sum(t.t_cmd is not None for t in tracker.trials),
-        "lost": tracker.lost, "decode_errors": decode_errors, "ready_s": ready_s,
-        "mission_s": end - t0, "services": diag.summary(since_s=t0, until_s=end),
-        "tracker": tracker,
+        "trials": marks["count"], "completed": sum(t.t_cmd is not None for t in tracker.trials),
+        "lost": tracker.lost, "decode_errors": marks["decode_errors"],
+        "ready_s": mission.ready_s, "mission_s": mission.end_s - mission.t0_s,
+        "services": mission.services, "tracker": tracker,
     }
 
 
@@ -336,7 +292,6 @@ def _service_rows(services: dict, names: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace, kind: str = "latency") -> int:
-    from cli.demo import plan_services, timing_table
     from orchestration.processes import OrchestraError
     from sim.scenarios import load_scenario
 
@@ -348,20 +303,14 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
         scenario = dataclasses.replace(
             base, reference_path=[(0.0, 0.0), (PATH_LENGTH_M, 0.0)],
             time_limit_s=min(3600.0, args.warmup + args.trials * (args.interval + 0.1) + 60.0))
-        world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
-        world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
-        plan = plan_services(args.method, scenario, world, placement=args.placement,
-                             rates=args.rates, configs=args.config, factories=args.factory,
-                             overrides=args.overrides)
+        world, plan = mission_setup(args, scenario)
     except ConfigError as exc:
         print(f"gmpcc bench latency: {exc}", file=sys.stderr)
         return 2
 
     keep_logs = args.log_dir is not None
     log_root = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-lat-"))
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     print(f"gmpcc bench latency: {args.method}, {base.name} seed {args.seed}, {args.launches} "
           f"launch(es) x {args.trials} trials every ~{args.interval:g} s", file=sys.stderr,
           flush=True)
@@ -381,8 +330,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
         print(f"gmpcc bench latency: {exc}\nlogs kept in {log_root}", file=sys.stderr)
         return 3
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     if not launches:
         print("gmpcc bench latency: interrupted", file=sys.stderr)
         return 3

@@ -16,24 +16,19 @@ import dataclasses
 import json
 import math
 import multiprocessing
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from common.config import ConfigError, WorldConfig
-from sim.methods import BENCH_METHODS, METHODS, MethodUnavailable
+from common.config import ConfigError, WorldConfig, parse_pairs
+from common.registry import METHOD_SERVICES, SERVICES
+from orchestration.processes import single_threaded_math
+from common.registry import MethodUnavailable
+from sim.methods import BENCH_METHODS, METHODS
 from sim.metrics import ERROR, RunRecord
 from sim.scenarios import load_scenario
-
-SERVICES = ("robot_bridge", "predictor", "guidance", "mpcc")
-# services each method runs (the predictor is dropped with --oracle-predictions)
-METHOD_SERVICES = {"lmpcc": ("robot_bridge", "predictor", "mpcc"),
-                   "guidance": ("robot_bridge", "predictor", "guidance", "mpcc"),
-                   "orca": ("robot_bridge", "predictor"),
-                   "straight": ("robot_bridge", "predictor")}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,15 +73,13 @@ class BenchPlan:
 
 
 def _parse_config_args(items: list[str]) -> dict:
-    paths = {}
-    for item in items:
-        service, sep, path = item.partition("=")
-        if not sep or service not in SERVICES:
-            raise ConfigError("--config", f"{item!r}: expected SERVICE=FILE with SERVICE one of "
-                                          f"{', '.join(SERVICES)}")
+    form = f"SERVICE=FILE with SERVICE one of {', '.join(SERVICES)}"
+    paths = parse_pairs(items, "--config", form)
+    for service, path in paths.items():
+        if service not in SERVICES:
+            raise ConfigError("--config", f"{service}={path}: expected {form}")
         if not Path(path).is_file():
             raise ConfigError("--config", f"{path!r}: no such file", service)
-        paths[service] = path
     return paths
 
 
@@ -288,7 +281,7 @@ def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
             progress.update(n, f"collision runs {collisions}")
     else:
         ctx = multiprocessing.get_context("spawn")
-        with _single_threaded_math(), ctx.Pool(
+        with single_threaded_math(), ctx.Pool(
                 plan.jobs, initializer=_init_worker,
                 initargs=(plan.scenarios, plan.options, plan.config_paths)) as pool:
             progress.update(0)
@@ -330,27 +323,6 @@ def run_bench(plan: BenchPlan, progress: Progress | None = None) -> dict:
         "elapsed_s": elapsed,
         "results": results,
     }
-
-
-class _single_threaded_math:
-    """Worker processes inherit one BLAS/OpenMP thread each (unless the user set otherwise):
-    `--jobs` processes on as many cores must not each start a thread per core."""
-
-    VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-    def __enter__(self):
-        self.saved = {v: os.environ.get(v) for v in self.VARS}
-        for v in self.VARS:
-            os.environ.setdefault(v, "1")
-        return self
-
-    def __exit__(self, *exc):
-        for v, old in self.saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
-        return False
 
 
 def _mean_std(d: dict | None, digits: int = 1) -> str:

@@ -41,14 +41,13 @@ import shutil
 import signal
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
-import yaml
-
-from common.config import ConfigError, WorldConfig, load_yaml
+from cli.signals import stop_on_signals
+from common.config import ConfigError, WorldConfig, load_yaml, parse_pairs
 from common.placement import LOCAL_PLACEMENT, load_placement
+from common.registry import METHOD_SERVICES
 
 EXIT_OK, EXIT_FAILED_RUN, EXIT_USAGE, EXIT_SERVICES = 0, 1, 2, 3
 METHODS = ("guidance", "lmpcc")
@@ -63,11 +62,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="the run's seed (default %(default)s)")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     p.add_argument("--plot", metavar="PATH", help="draw the run (top view) into a PNG")
+    add_mission_arguments(p)
+    p.add_argument("--detection-rate", type=float, default=20.0, metavar="HZ",
+                   help="rate of the injected detections (default %(default)s)")
+    p.add_argument("--no-ids", action="store_true",
+                   help="detections without ids (the predictor associates)")
+    p.add_argument("--plans-every", type=int, default=10, metavar="N",
+                   help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="only the summary")
+
+
+def add_mission_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a mission's service processes (`gmpcc demo`, `gmpcc bench latency`)."""
     p.add_argument("--rates", default="", metavar="SERVICE=HZ,...",
                    help="tick rates over the placement's, e.g. guidance=10,mpcc=20")
     p.add_argument("--placement", default=str(LOCAL_PLACEMENT), metavar="FILE",
                    help="rates, configs and options of the services (endpoints and namespace "
-                        "are the demo's own; default deploy/local.yaml)")
+                        "are the mission's own; default deploy/local.yaml)")
     p.add_argument("--config", action="append", default=[], metavar="SERVICE=FILE",
                    help="a service's config YAML (repeatable)")
     p.add_argument("--set", dest="overrides", action="append", default=[],
@@ -76,35 +87,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--factory", action="append", default=[], metavar="SERVICE=MODULE:FUNCTION",
                    help="build SERVICE with another factory (test stand-ins; repeatable)")
     p.add_argument("--world", default=None, metavar="FILE", help="WorldConfig YAML")
-    p.add_argument("--detection-rate", type=float, default=20.0, metavar="HZ",
-                   help="rate of the injected detections (default %(default)s)")
-    p.add_argument("--no-ids", action="store_true",
-                   help="detections without ids (the predictor associates)")
     p.add_argument("--ready-timeout", type=float, default=120.0, metavar="S",
                    help="longest wait for every service to be alive and linked "
                         "(default %(default)s)")
-    p.add_argument("--plans-every", type=int, default=10, metavar="N",
-                   help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
                    help="keep the services' logs here (default: a temporary folder, removed "
                         "after a successful run)")
-    p.add_argument("--quiet", action="store_true", help="only the summary")
 
 
-def _pairs(items: list[str], what: str) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(what, f"expected SERVICE=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
+def mission_setup(args: argparse.Namespace, scenario) -> tuple[WorldConfig, dict]:
+    """The world of a mission (`--world` or the default, with the scenario's road width) and
+    its services' plan from the options of `add_mission_arguments` (`plan_services`); raises
+    ConfigError naming a bad item."""
+    world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
+    world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
+    plan = plan_services(args.method, scenario, world, placement=args.placement,
+                         rates=args.rates, configs=args.config, factories=args.factory,
+                         overrides=args.overrides)
+    return world, plan
 
 
 def parse_rates(text: str) -> dict[str, float]:
     """'guidance=10,mpcc=20' -> {'guidance': 10.0, 'mpcc': 20.0} (rates must be positive)."""
     rates = {}
-    for name, value in _pairs([t for t in text.split(",") if t.strip()], "--rates").items():
+    items = [t for t in text.split(",") if t.strip()]
+    for name, value in parse_pairs(items, "--rates", "SERVICE=HZ").items():
         try:
             hz = float(value)
         except ValueError:
@@ -116,13 +123,13 @@ def parse_rates(text: str) -> dict[str, float]:
 
 
 def _overrides(items: list[str]) -> dict[str, dict]:
+    """SERVICE.KEY=VALUE items -> {SERVICE: {KEY: VALUE}} (VALUE read as YAML)."""
     out: dict[str, dict] = {}
-    for item in items:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise ConfigError("--set", f"expected SERVICE.KEY=VALUE, got {item!r}")
-        lhs, value = item.split("=", 1)
+    for lhs, value in parse_pairs(items, "--set", "SERVICE.KEY=VALUE", yaml_values=True).items():
+        if "." not in lhs:
+            raise ConfigError("--set", f"expected SERVICE.KEY=VALUE, got {lhs!r} as the key")
         service, key = lhs.split(".", 1)
-        out.setdefault(service.strip(), {})[key.strip()] = yaml.safe_load(value)
+        out.setdefault(service.strip(), {})[key.strip()] = value
     return out
 
 
@@ -136,7 +143,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     services, as in the lockstep simulation: LMPCC is the MPCC with no guidance service (it then
     follows the reference path). Shared by `gmpcc demo` and
     `gmpcc bench latency`; raises ConfigError naming a bad item."""
-    from orchestration.mission import METHOD_SERVICES, bridge_options
+    from orchestration.mission import bridge_options
 
     place = load_placement(placement)
     names = list(METHOD_SERVICES[method])
@@ -146,9 +153,10 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     out_factories = {n: s.module for n, s in placed.items() if s.module}
     options = {n: dict(placed[n].options) if n in placed else {} for n in names}
     out_rates.update(rates if isinstance(rates, dict) else parse_rates(rates))
-    out_configs.update(configs if isinstance(configs, dict) else _pairs(list(configs), "--config"))
+    out_configs.update(configs if isinstance(configs, dict)
+                       else parse_pairs(configs, "--config", "SERVICE=FILE"))
     out_factories.update(factories if isinstance(factories, dict)
-                         else _pairs(list(factories), "--factory"))
+                         else parse_pairs(factories, "--factory", "SERVICE=MODULE:FUNCTION"))
     options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
     extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
     for service, kv in extra.items():
@@ -232,11 +240,7 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     try:
         scenario = load_scenario(args.scenario)
-        world = load_yaml(WorldConfig, args.world) if args.world else WorldConfig()
-        world = dataclasses.replace(world, road_width_m=scenario.road_width_m)
-        plan = plan_services(args.method, scenario, world, placement=args.placement,
-                             rates=args.rates, configs=args.config, factories=args.factory,
-                             overrides=args.overrides)
+        world, plan = mission_setup(args, scenario)
         if not args.detection_rate > 0:
             raise ConfigError("--detection-rate", "must be positive")
     except ConfigError as exc:
@@ -254,9 +258,7 @@ def run(args: argparse.Namespace) -> int:
                               options=plan["options"], factories=plan["factories"],
                               world=args.world)
     group = ServiceGroup(specs, namespace, log_dir)
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     say(f"gmpcc demo: {scenario.name}, method {args.method}, seed {args.seed}: starting "
         f"{', '.join(plan['names'])} (namespace {namespace}, logs {log_dir})")
@@ -281,8 +283,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"gmpcc demo: logs kept in {log_dir}", file=sys.stderr)
         return EXIT_SERVICES
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     if mission is None:   # interrupted before the mission started
         print("gmpcc demo: interrupted", file=sys.stderr)
         return EXIT_SERVICES

@@ -72,7 +72,7 @@ def _options(args, record_stride: int = 0):
 
 def _plot_run(args) -> int:
     from sim.lockstep import run_once
-    from sim.methods import MethodUnavailable
+    from common.registry import MethodUnavailable
     from sim.plots import plot_run
     from sim.scenarios import load_scenario
 
@@ -94,7 +94,7 @@ def _plot_run(args) -> int:
 
 def _plot_guidance(args) -> int:
     from sim.lockstep import run_once
-    from sim.methods import MethodUnavailable
+    from common.registry import MethodUnavailable
     from sim.plots import plot_guidance
     from sim.scenarios import load_scenario
 

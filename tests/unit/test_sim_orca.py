@@ -18,7 +18,7 @@ def test_orca_deterministic_and_avoids_headon():
 def test_orca_missing_package_is_a_clear_error(monkeypatch):
     import builtins
 
-    from sim.methods import MethodUnavailable
+    from common.registry import MethodUnavailable
     real_import = builtins.__import__
 
     def no_pyrvo(name, *args, **kwargs):
