@@ -23,9 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from common.config import ConfigError, WorldConfig, parse_pairs
-from common.registry import METHOD_SERVICES, SERVICES
+from common.registry import METHOD_SERVICES, SERVICES, MethodUnavailable
 from orchestration.processes import single_threaded_math
-from common.registry import MethodUnavailable
 from sim.methods import BENCH_METHODS, METHODS
 from sim.metrics import ERROR, RunRecord
 from sim.scenarios import load_scenario

@@ -139,7 +139,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     """Names, rates, configs, options and factories of a mission's services (no processes):
     the placement's, then `rates` ('guidance=10,mpcc=20'), `configs` (SERVICE=FILE),
     `factories` (SERVICE=MODULE:FUNCTION) and `overrides` (SERVICE.KEY=VALUE) on top, and the
-    robot bridge options of a mission (`orchestra.bridge_options`). The method is the set of
+    robot bridge options of a mission (`orchestration.mission.bridge_options`). The method is the set of
     services, as in the lockstep simulation: LMPCC is the MPCC with no guidance service (it then
     follows the reference path). Shared by `gmpcc demo` and
     `gmpcc bench latency`; raises ConfigError naming a bad item."""
@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"gmpcc demo: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
-    # zenoh (through the orchestra) only once the arguments are good
+    # zenoh (through orchestration) only once the arguments are good
     from common.runtime.client import Client
     from orchestration.processes import OrchestraError, ServiceGroup, fresh_namespace, loopback_plan
 
