@@ -105,16 +105,48 @@ def test_overruns_counted_and_missed_slots_skipped():
         run.close()
 
 
+class TimedCounter(CounterNode):
+    """A CounterNode that records the monotonic time at which each tick starts."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.starts: list[float] = []
+
+    def tick(self, ctx) -> None:
+        self.starts.append(time.monotonic())
+        super().tick(ctx)
+
+
 def test_schedule_does_not_drift():
+    """A 50 Hz node whose tick takes 8 ms: tick k starts at start + k / 50 s, on the grid of the
+    first tick, whatever the compute time. A loop that sleeps one period after each tick runs at
+    1 / 28 ms = 36 Hz; one that sleeps the period minus the compute time still loses its
+    overhead every tick, and its ticks walk off the grid."""
     ns, ep = unique_ns(), endpoint()
-    node = CounterNode(name="steady", rate_hz=50.0)
+    period_s = 1.0 / 50.0
+    node = TimedCounter(name="steady", rate_hz=50.0, work_s=0.008)
     run = Running(node, ns, ep)
     try:
         wait_until(lambda: run.runner.ticks >= 1, 10)
         rate = tick_rate_hz(run.runner, 2.0)
-        assert 0.9 * 50 <= rate <= 1.05 * 50, rate
+        wait_until(lambda: len(node.starts) >= 150, 10, message="150 ticks")
     finally:
         run.close()
+    assert 0.9 * 50 <= rate <= 1.05 * 50, rate
+    starts = np.array(node.starts[:150])
+    since = (starts - starts[0]) / period_s          # in periods since the first tick
+    # a tick is never early, only late (a thread woken late on a loaded machine): the slot of a
+    # tick is the last grid time at or before it (to within 1 ms: the grid starts just before
+    # the first tick)
+    slots = np.floor(since + 0.05)
+    late_ms = 1e3 * period_s * (since - slots)       # each tick's offset from its grid slot
+    print(f"offsets from the grid [ms]: median {np.median(late_ms):.2f}, "
+          f"p95 {np.percentile(late_ms, 95):.2f}, min {late_ms.min():.2f}; rate {rate:.2f} Hz")
+    assert np.all(np.diff(slots) >= 1), "two ticks in one slot"
+    # most ticks start within 2 ms of their slot, and the offsets do not grow: the last 50
+    # ticks sit on the grid like the first 50
+    assert np.median(late_ms) <= 2.0, np.round(late_ms, 1)
+    assert abs(np.median(late_ms[-50:]) - np.median(late_ms[:50])) <= 1.0, np.round(late_ms, 1)
 
 
 class TriggeredCounter(CounterNode):
