@@ -95,11 +95,30 @@ def test_uvd_opposite_sides_of_moving_pedestrian_are_distinct_same_side_equivale
 
 
 def test_uvd_coarse_checks_miss_a_fast_pedestrian():
-    """Why the check spacing is in time: with 12 checks over 6 s the fast relative motion lets the
-    pedestrian slip between two check lines (the reason for topology_check_dt_s)."""
+    """Why the check spacing is in time: with checks 0.5 s apart (13 over 6 s) the fast relative
+    motion lets the pedestrian slip between two check lines, and passing left and passing right
+    look "equivalent"; 0.1 s apart (the default topology_check_dt_s) they are distinct."""
     t = np.arange(121) * 0.05
     pos = np.stack([15.0 - 1.5 * t, np.zeros_like(t)], axis=-1)[None]
     obs = StateTimeObstacles(pos, 0.05, R)
-    left = np.array([[0, 0, 0], [8.6, 1.5, 4.0], [12, 0, 6.0]])
-    right = np.array([[0, 0, 0], [7.2, -1.9, 4.0], [12, 0, 6.0]])
-    assert not UvdComparator(0.1).equivalent(left, right, obs)
+    left = np.array([[0, 0, 0], [8.6, 1.5, 4.0], [12, 0, 6.0]], dtype=float)
+    right = np.array([[0, 0, 0], [7.2, -1.9, 4.0], [12, 0, 6.0]], dtype=float)
+    # both are collision-free, on either side of the pedestrian
+    assert obs.segments_free(left[:-1], left[1:]).all()
+    assert obs.segments_free(right[:-1], right[1:]).all()
+    coarse, fine = UvdComparator(0.5), UvdComparator(0.1)
+    assert coarse.check_s(6.0).size == 13 and fine.check_s(6.0).size == 61
+    assert coarse.equivalent(left, right, obs), "the coarse checks saw the pedestrian"
+    assert not fine.equivalent(left, right, obs)
+
+    # the same from the lines themselves: the line left(t) -> right(t) clears the pedestrian at
+    # every coarse check time, and the pedestrian crosses it between two of them
+    def line_clearance_m(t_s):
+        a, b = sample_path(left, t_s / 6.0), sample_path(right, t_s / 6.0)
+        o = obs.positions_at(np.array([t_s]))[0, 0]
+        u = np.clip(np.dot(o - a[:2], b[:2] - a[:2]) / np.sum((b[:2] - a[:2]) ** 2), 0.0, 1.0)
+        return float(np.linalg.norm(a[:2] + u * (b[:2] - a[:2]) - o)) - R
+    def min_clearance_m(comparator):   # over the check lines but the ends (common points)
+        return min(line_clearance_m(ti) for ti in 6.0 * comparator.check_s(6.0)[1:-1])
+    assert min_clearance_m(coarse) > 0.0
+    assert min_clearance_m(fine) < -0.3
