@@ -66,6 +66,26 @@ def test_random4_closed_loop_through_the_codec_reaches_the_goal_without_collisio
 
 
 def test_lost_predictions_slow_the_robot_down():
-    ok, t, _, node, cmds, speeds = run(0, drop_predictions_after_s=2.0, t_max_s=5.0)
+    """Predictions stop at t = 2 s: the robot, at its preferred speed by then, keeps it until they
+    are older than predictions_max_age_s, then decelerates at most at accel_min down to
+    unknown_speed_mps and drives on at that speed (not stopped)."""
+    drop_s = 2.0
+    ok, t, _, node, cmds, speeds = run(0, drop_predictions_after_s=drop_s, t_max_s=5.0)
+    cfg, world = node.core.config, WorldConfig()
+    cap, decel = cfg.unknown_speed_mps, abs(world.robot.accel_min_mps2)
+    v = np.array(speeds)
+    times = H * np.arange(1, v.size + 1)               # speeds[i]: after the step ending at t
     assert node.diagnostics_extra()["peds_unknown"] is True
-    assert max(speeds[-20:]) <= node.core.config.unknown_speed_mps + 1e-6
+    # moving first: close to the preferred speed when the predictions stop
+    v_drop = float(v[np.searchsorted(times, drop_s - 1e-9)])
+    assert v_drop >= 0.8 * world.v_ref_mps, v_drop
+    # no braking until the predictions are too old (one control step of slack)
+    unknown_s = drop_s + cfg.predictions_max_age_s
+    assert v[(times > drop_s) & (times <= unknown_s)].min() >= v_drop - decel * H - 1e-6
+    # at the cap within the braking time the design gives, plus two control steps
+    capped_by_s = unknown_s + (v_drop - cap) / decel + 2 * H
+    after = v[times >= capped_by_s]
+    assert after.size >= 20
+    assert after.max() <= cap + 1e-6, np.round(after, 3)
+    # and still driving at it: the last second within 2 cm/s of the cap
+    assert np.all(np.abs(v[times >= times[-1] - 1.0] - cap) <= 0.02), np.round(v[-20:], 3)
