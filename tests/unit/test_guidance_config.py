@@ -2,16 +2,72 @@
 import argparse
 import dataclasses
 import pathlib
+import typing
 
 import pytest
+import yaml
 
 from common.config import ConfigError
-from services.guidance.config import DEFAULT_CONFIG_PATH, GuidanceConfig, load_config
+from services.guidance.config import (DEFAULT_CONFIG_PATH, GuidanceConfig, SelectionConfig,
+                                      SmoothingConfig, load_config)
+
+
+def _leaf_fields(cls, prefix=""):
+    """(dotted name, field, type) of every field of a config dataclass, nested ones included."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from _leaf_fields(tp, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", f, tp
+
+
+def _leaf_keys(data, prefix=""):
+    for k, v in data.items():
+        if isinstance(v, dict):
+            yield from _leaf_keys(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}"
+
+
+NESTED = {"smoothing.control_points", "smoothing.obstacle_range_m", "selection.samples",
+          "selection.consistency_fraction", "selection.goal_weight"}
 
 
 def test_default_yaml_matches_dataclass_defaults():
     assert load_config() == GuidanceConfig()
     assert load_config().horizon_s == pytest.approx(6.0)        # N_PRM 120 x 0.05 s (Table I)
+    # the file states every field, the nested ones too, with the dataclass's default: a field
+    # missing from the file would pass the comparison above through its default
+    file_keys = set(_leaf_keys(yaml.safe_load(pathlib.Path(DEFAULT_CONFIG_PATH).read_text())))
+    names = {name for name, _, _ in _leaf_fields(GuidanceConfig)}
+    assert NESTED <= names
+    assert file_keys == names, (sorted(names - file_keys), sorted(file_keys - names))
+    assert load_config().smoothing == SmoothingConfig() and load_config().selection == SelectionConfig()
+    assert load_config().smoothing.control_points == 20 and load_config().selection.samples == 20
+
+
+def test_nested_fields_are_read_from_a_file_and_validated(tmp_path):
+    good = tmp_path / "g.yaml"
+    good.write_text("smoothing: {control_points: 12, obstacle_weight: 2.5}\nselection: {samples: 7}\n")
+    cfg = load_config(good)
+    assert cfg.smoothing.control_points == 12 and cfg.smoothing.obstacle_weight == 2.5
+    assert cfg.selection.samples == 7
+    assert cfg.smoothing.geometric_weight == SmoothingConfig().geometric_weight   # the rest: defaults
+    for text, field_name in (("smoothing: {control_points: 2}", "smoothing.control_points"),
+                             ("selection: {acceleration_discount: 1.5}", "selection.acceleration_discount"),
+                             ("selection: {samples: 2.5}", "selection.samples"),
+                             ("smoothing: {no_such_weight: 1.0}", "smoothing.no_such_weight"),
+                             ("selection: 3", "selection")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text + "\n")
+        with pytest.raises(ConfigError) as exc:
+            load_config(bad)
+        assert exc.value.path == field_name, (text, exc.value.path)
+    with pytest.raises(ConfigError) as exc:
+        load_config(smoothing={"control_points": 500})
+    assert exc.value.path == "smoothing.control_points"
 
 
 def test_overrides_are_validated():
@@ -49,6 +105,18 @@ def test_bench_guidance_runs(capsys):
 
 
 def test_config_fields_have_bounds_or_choices():
-    for f in dataclasses.fields(GuidanceConfig):
-        if f.type in ("int", "float"):
-            assert "lo" in f.metadata, f.name
+    """Every number has a range, every text field its choices, nested fields included, and each
+    default lies within its own declaration."""
+    seen = set()
+    for name, f, tp in _leaf_fields(GuidanceConfig):
+        seen.add(name)
+        default = f.default
+        if tp in (int, float):
+            lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+            assert lo is not None and hi is not None, f"{name}: no range"
+            assert lo <= default <= hi, f"{name}: default {default} outside [{lo}, {hi}]"
+        elif tp is str:
+            assert default in f.metadata.get("choices", ()), f"{name}: no choices or default outside them"
+        else:
+            assert tp is bool, f"{name}: unexpected type {tp}"
+    assert NESTED <= seen
