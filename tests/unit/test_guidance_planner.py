@@ -101,8 +101,10 @@ def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_c
 def test_propagation_keeps_the_selected_trajectory_through_headon():
     """Defaults (goal row on): its trajectories change their last connector (another goal of
     the row) between iterations; re-identification by topology and the relative consistency
-    penalty keep the choice."""
-    on = [simulate_encounter(True, s) for s in range(4)]
+    penalty keep the choice: 0 ID and 0 side switches on 10 planner seeds (the figure of
+    README.md and services/guidance/README.md), fewer side switches than without propagation
+    (4 seeds)."""
+    on = [simulate_encounter(True, s) for s in range(10)]
     off = [simulate_encounter(False, s) for s in range(4)]
     print("propagation on  (id switches, side switches):", on)
     print("propagation off (id switches, side switches):", off)
