@@ -1,19 +1,47 @@
-"""`gmpcc bench` and `gmpcc plot` end to end, as a user runs them (fresh interpreters)."""
+"""`gmpcc bench` and `gmpcc plot` end to end, as a user runs them (fresh interpreters). The
+plots run through tests/system/figure_probe.py, which keeps each saved figure, so that the tests
+compare what was drawn with the data it was drawn from."""
 import json
 import subprocess
 import sys
 
+import numpy as np
 
-from sim.lockstep import LockstepSim
+from sim.lockstep import LockstepSim, SimOptions, run_once
+from sim.metrics import QUANTILE_LEVELS_PCT
+from sim.paper import METHOD_TITLES, SCENARIO_TITLES
 from sim.scenarios import load_scenario
+from tests.system.figure_probe import box_medians, load_figure, polyline
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
                       "compute_ms")
 
 
-def _gmpcc(*args, cwd=None, timeout=240):
-    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True,
+def _gmpcc(*args, cwd=None, timeout=240, probe=False):
+    """`gmpcc ARGS` in a fresh interpreter; with `probe`, the figures it saves are kept too."""
+    module = "tests.system.figure_probe" if probe else "cli"
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
                           text=True, cwd=cwd, timeout=timeout)
+
+
+def _check_bench_figure(fig, doc):
+    """Per scenario (a column): its title, each method's task durations as a box whose median
+    is the runs' median, and a compute box per (method, component) from the stored quantiles."""
+    results = doc["results"]
+    axes = np.array(fig.axes).reshape(2, -1)
+    assert axes.shape[1] == len(results)
+    for j, (sc, per) in enumerate(results.items()):
+        top, bottom = axes[:, j]
+        assert top.get_title() == SCENARIO_TITLES.get(sc, sc)
+        durations = [np.median([r["duration_s"] for r in met["run_records"]
+                                if r["duration_s"] is not None]) for met in per.values()]
+        assert np.allclose(box_medians(top), durations), (sc, box_medians(top), durations)
+        labels = [t.get_text() for t in top.get_xticklabels()]
+        assert labels == [f"{METHOD_TITLES.get(m, m)}\n{met['collision_runs']}/{met['runs']} coll."
+                          for m, met in per.items()]
+        p50 = [float(np.interp(50, QUANTILE_LEVELS_PCT, qs)) for met in per.values()
+               for qs in met["compute_ms_quantiles"].values()]
+        assert len(p50) >= 2 and np.allclose(box_medians(bottom), p50), (sc, box_medians(bottom), p50)
 
 
 def _check_doc(doc, scenarios, methods, runs):
@@ -57,11 +85,12 @@ def test_bench_two_runs_two_jobs_json_and_table(tmp_path):
         strip1 = [{k: v for k, v in r.items() if k != "compute_ms_mean"}
                   for r in doc1["results"][sc]["straight"]["run_records"]]
         assert strip == strip1
-    # and the results plot
+    # and the results plot: what it draws is the document's runs
     png = tmp_path / "r.png"
-    out2 = _gmpcc("plot", str(tmp_path / "r.json"), "--out", str(png))
+    out2 = _gmpcc("plot", str(tmp_path / "r.json"), "--out", str(png), probe=True)
     assert out2.returncode == 0, out2.stderr
     assert png.stat().st_size > 10_000
+    _check_bench_figure(load_figure(png), doc)
 
 
 def test_bad_scenario_file_refused_at_start_naming_the_field(tmp_path):
@@ -84,11 +113,32 @@ def test_bad_service_config_refused_naming_the_field(tmp_path):
 
 
 def test_plot_run_draws_a_png(tmp_path):
+    """The top view draws the run: the robot's and each pedestrian's trajectory, coloured by
+    time, are those of the same lockstep run made here (deterministic), and the title its
+    outcome."""
     png = tmp_path / "run.png"
     out = _gmpcc("plot", "--run", "headon-2", "--seed", "1", "--method", "straight",
-                 "--out", str(png))
+                 "--out", str(png), probe=True)
     assert out.returncode == 0, out.stderr
     assert png.stat().st_size > 10_000
+    result, sim = run_once(load_scenario("headon-2"), "straight", 1, options=SimOptions())
+    sim.close()
+    ax = load_figure(png).axes[0]
+    lines = [c for c in ax.collections if hasattr(c, "get_segments")]
+    robot = [c for c in lines if c.get_linewidth()[0] == 3.0]
+    peds = [c for c in lines if c.get_linewidth()[0] != 3.0]
+    assert len(robot) == 1 and len(peds) == result.ped_positions_m.shape[1]
+    drawn = polyline(robot[0])
+    assert drawn.shape == result.robot_states[:, :2].shape, drawn.shape
+    assert np.allclose(drawn, result.robot_states[:, :2])
+    assert np.allclose(robot[0].get_array(), result.times_s[:-1])
+    for i, c in enumerate(peds):
+        assert np.allclose(polyline(c), result.ped_positions_m[:, i]), f"pedestrian {i}"
+    ref = [ln for ln in ax.lines if ln.get_label() == "reference path"]
+    assert len(ref) == 1 and np.allclose(np.column_stack(ref[0].get_data()), result.waypoints_m)
+    rec = result.record
+    assert f"{rec.outcome} in {rec.duration_s:.2f} s" in ax.get_title()
+    assert f"min clearance {rec.min_clearance_m:.2f} m" in ax.get_title()
 
 
 def test_lmpcc_finishes_random4_seed0_without_collision_deterministically():
@@ -116,8 +166,30 @@ def test_bench_lmpcc_two_runs(tmp_path):
 
 
 def test_plot_guidance_state_time_view(tmp_path):
+    """The guidance view draws the planner's iteration at t = 0.5 s: its trajectories are those
+    of the same lockstep run made here (deterministic), in both views, at their times."""
+    from cli.plot import guidance_debug
+
     png = tmp_path / "g.png"
     out = _gmpcc("plot", "--guidance", "--scenario", "headon-2", "--seed", "0", "--time", "0.5",
-                 "--out", str(png))
+                 "--out", str(png), probe=True)
     assert out.returncode == 0, out.stderr
     assert png.stat().st_size > 20_000
+    _, sim = run_once(load_scenario("headon-2"), "guidance", 0, options=SimOptions(),
+                      overrides={"guidance": {"debug": True}}, stop_at_s=0.5)
+    debug = guidance_debug(sim.nodes["guidance"])
+    sim.close()
+    splines = np.asarray(debug["spline_positions"])
+    assert splines.shape[0] >= 1
+    fig = load_figure(png)
+    assert "t = 0.50 s" in fig._suptitle.get_text()
+    ax3, ax2 = fig.axes[:2]
+    for i, trajectory_id in enumerate(debug["ids"]):
+        label = f"id {int(trajectory_id)}" + (" (selected)" if i == debug["selected"] else "")
+        top = [ln for ln in ax2.lines if ln.get_label() == label]
+        assert len(top) == 1, (label, [ln.get_label() for ln in ax2.lines])
+        assert np.allclose(np.column_stack(top[0].get_data()), splines[i])
+        st = [ln for ln in ax3.lines if ln.get_label() == label]
+        assert len(st) == 1
+        x, y, t = st[0].get_data_3d()
+        assert np.allclose(np.column_stack([x, y]), splines[i]) and np.allclose(t, debug["times_s"])
