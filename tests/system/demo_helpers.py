@@ -30,15 +30,21 @@ def installed_gmpcc() -> str | None:
 
 
 def run_gmpcc(tmp_path: Path, *args: str, timeout_s: float = 240.0,
-              script: str | None = None) -> tuple[int, str, str]:
+              script: str | None = None, probe: bool = False) -> tuple[int, str, str]:
     """Run `gmpcc ARGS` to its end (through `script`, the installed console script, when
-    given; else `python -m cli`); returns (exit code, stdout, stderr).
+    given; with `probe` through tests/system/figure_probe.py, which keeps every figure it saves;
+    else `python -m cli`); returns (exit code, stdout, stderr).
 
     On a timeout the command gets SIGTERM (it stops its services), then SIGKILL; afterwards any
     service PID it printed that is still alive is killed, so nothing outlives the test."""
     err_path = tmp_path / "gmpcc.err"
     with open(err_path, "w") as err:
-        cmd = [script, *map(str, args)] if script else gmpcc_cmd(*args)
+        if script:
+            cmd = [script, *map(str, args)]
+        elif probe:
+            cmd = [sys.executable, "-m", "tests.system.figure_probe", *map(str, args)]
+        else:
+            cmd = gmpcc_cmd(*args)
         p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=err,
                              text=True)
         try:
