@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
@@ -210,17 +211,35 @@ def test_predictor_killed_robot_slows_down_and_recovers(split_run):
     assert diag_unknown
 
 
+def _connect_retry_max_s(run: SplitRun) -> float:
+    """The longest connect retry period of the split's Zenoh config (period_max_ms)."""
+    text = open(run.robot.resolve(run.robot.zenoh_config)).read()
+    m = re.search(r"period_max_ms:\s*(\d+)", text)
+    assert m, "no connect retry period_max_ms in the split's Zenoh config"
+    return int(m.group(1)) / 1000.0
+
+
 def test_link_cut_for_3_s_robot_safe_and_run_resumes(split_run):
+    """The design's bounds (docs/faults.md): LMPCC within the guidance age limit of the last
+    trajectory and within 0.5 s of the cut; the reduced speed within the predictions' age limit
+    plus the deceleration from the speed at the cut; the laptop's liveliness gone after its
+    lease; after the restore, predictions, guidance and liveliness back within the longest
+    connect retry period plus one period of each stage, nothing restarted; no collision."""
     run = split_run()
     run.start(UP_TIMEOUT_S)
     cfg = _mpcc_config(run)
     cap = cfg.unknown_speed_mps
+    accel_min = abs(WorldConfig().robot.accel_min_mps2)
+    lease_s = max(run.laptop.lease_for(s) for s in ("guidance", "predictor")) / 1000.0
+    retry_s = _connect_retry_max_s(run)
+    period_s = {n: 1.0 / p.services[n].rate_hz for p in (run.robot, run.laptop) for n in p.services}
     s_cut = _reach(run, X_APPROACH_M)
     pids = {n: p.pid for n, p in run.procs.items()}
     t_cut = run.net.cut()
 
     lmpcc = run.wait(lambda: run.first("plan", t_cut, lambda p: p["m"] == "lmpcc"), 5.0,
                      "an LMPCC plan")
+    last_guid = max(g["t"] for g in run.log["guid"] if g["t"] <= t_cut)
     slow = run.wait(lambda: run.first("state", t_cut, lambda s: s["v"] <= cap + 0.02), 5.0,
                     "the robot at the reduced speed")
     gone = [_gone(run, svc, t_cut) for svc in ("guidance", "predictor")]
@@ -230,18 +249,37 @@ def test_link_cut_for_3_s_robot_safe_and_run_resumes(split_run):
                          "predictions across the link again")
     guid_back = run.wait(lambda: run.first("plan", t_restore, lambda p: p["m"] == "guidance"),
                          15.0, "guidance followed again")
-    alive_back = run.wait(lambda: all(run.log.alive(s) for s in ("guidance", "predictor")), 15.0,
-                          "the laptop's services alive again")
+
+    def alive_again():
+        found = [run.first("alive", t_restore, lambda e, s=s: e["svc"] == s and e["alive"],
+                           key="rx") for s in ("guidance", "predictor")]
+        return found if all(found) else None
+    alive_back = run.wait(alive_again, 15.0, "the laptop's services alive again")
     run.wait(lambda: run.observer().done, RUN_TIMEOUT_S, "the end of the run")
     obs = run.observer()
     _others_untouched(run, pids, "")
-    _report("link cut 3 s", x_m=s_cut["x"], v_at_cut_mps=s_cut["v"],
-            lmpcc_after_cut_s=lmpcc["t"] - t_cut, reduced_after_cut_s=slow["t"] - t_cut,
-            liveliness_gone_after_cut_s=max(g["rx"] for g in gone) - t_cut,
-            predictions_after_restore_s=pred_back["rx"] - t_restore,
-            guidance_after_restore_s=guid_back["t"] - t_restore, outcome=obs.outcome,
-            duration_s=obs.duration_s, min_clearance_m=float(obs.min_clearance_m))
-    assert alive_back
+    figures = dict(
+        lmpcc_after_cut_s=lmpcc["t"] - t_cut, lmpcc_after_last_guidance_s=lmpcc["t"] - last_guid,
+        reduced_after_cut_s=slow["t"] - t_cut,
+        liveliness_gone_after_cut_s=max(g["rx"] for g in gone) - t_cut,
+        predictions_after_restore_s=pred_back["rx"] - t_restore,
+        guidance_after_restore_s=guid_back["t"] - t_restore,
+        alive_after_restore_s=max(a["rx"] for a in alive_back) - t_restore)
+    _report("link cut 3 s", x_m=s_cut["x"], v_at_cut_mps=s_cut["v"], **figures,
+            outcome=obs.outcome, duration_s=obs.duration_s,
+            min_clearance_m=float(obs.min_clearance_m))
+    bounds = dict(
+        lmpcc_after_cut_s=0.5,
+        lmpcc_after_last_guidance_s=cfg.guidance_max_age_s + 0.05 + SLACK_S,
+        reduced_after_cut_s=(cfg.predictions_max_age_s + (s_cut["v"] - cap) / accel_min
+                             + 2 * SLACK_S + 0.3),   # as the predictor-kill test
+        liveliness_gone_after_cut_s=lease_s + 2 * SLACK_S,
+        predictions_after_restore_s=retry_s + period_s["predictor"] + 2 * SLACK_S,
+        guidance_after_restore_s=(retry_s + period_s["predictor"] + period_s["guidance"]
+                                  + period_s["mpcc"] + 2 * SLACK_S),
+        alive_after_restore_s=retry_s + 2 * SLACK_S)
+    over = {k: (round(figures[k], 3), round(b, 3)) for k, b in bounds.items() if figures[k] > b}
+    assert not over, f"over the design's bounds (measured, bound): {over}; {run.summary()}"
     assert obs.outcome == "success", run.summary()
     assert obs.collision_checks == 0, f"collision at t={obs.first_collision_s}: {run.summary()}"
 
