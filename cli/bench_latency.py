@@ -353,7 +353,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
                            "arrival of the first peds/predictions containing a new marker id, "
                            "minus the marker detection's publication time; pooled over "
                            "launches (each launch has its own phase between the services' tick "
-                           "schedules); see common/commands/bench_latency.py"),
+                           "schedules); see cli/bench_latency.py"),
             "method": args.method, "scenario": base.name, "seed": args.seed,
             "interval_s": args.interval, "launches": len(launches),
             "rates_hz": {n: s["target_hz"] for n, s in services.items()},
