@@ -9,7 +9,10 @@ import argparse
 import importlib
 import sys
 
+from common.config import ConfigError
+
 COMMANDS = {
+    "certs": ("cli.certs", "make a private CA and a certificate per identity (docs/security.md)"),
     "demo": ("cli.demo", "run the whole planner as four processes on one scenario"),
     "launch": ("cli.launch", "start the services a placement puts on this host"),
     "service": ("cli.service", "run one service in this process"),
@@ -43,7 +46,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     module = importlib.import_module(COMMANDS[args.command][0])
-    return int(module.run(args) or 0)
+    try:
+        return int(module.run(args) or 0)
+    except ConfigError as exc:   # e.g. a certificate refused when a tool opens its session
+        print(f"gmpcc {args.command}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

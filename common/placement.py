@@ -35,6 +35,7 @@ from common.config import ConfigError, bounded, choice, load_yaml
 # deploy/ sits next to the packages in the source tree (the package is installed editable)
 DEPLOY_DIR = Path(__file__).resolve().parent.parent / "deploy"
 LOCAL_PLACEMENT = DEPLOY_DIR / "local.yaml"
+SECURE_LOCAL_PLACEMENT = DEPLOY_DIR / "secure" / "local.yaml"   # TLS only (docs/security.md)
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 
@@ -109,6 +110,21 @@ class Placement:
         eps += list(self.connect) + list(self.services[name].connect)
         return tuple(ep for ep in dict.fromkeys(eps) if ep not in own)
 
+    def is_secure(self) -> bool:
+        """True if every endpoint is TLS (a secure placement: run it with --certs)."""
+        eps = self.listen_endpoints() + tuple(ep for s in self.services.values() for ep in s.connect)
+        return bool(eps) and all(ep.startswith("tls/") for ep in eps)
+
+    def check_certs(self, certs: str | None) -> None:
+        """Refuse a secure placement without certificates and a plain one with them."""
+        if self.is_secure() and certs is None:
+            raise ConfigError("--certs", "this placement's endpoints are tls/: pass --certs DIR "
+                                         "(make one with gmpcc certs DIR)", self.source)
+        plain = [ep for ep in self.listen_endpoints() if not ep.startswith("tls/")]
+        if certs is not None and plain:
+            raise ConfigError("--certs", f"a secure session speaks TLS only, and {plain[0]} is "
+                                         "not tls/: use a placement of deploy/secure/", self.source)
+
     def lease_for(self, name: str) -> int:
         return self.services[name].lease_ms or self.lease_ms
 
@@ -149,8 +165,10 @@ def load_placement(path: str | Path) -> Placement:
     return placement
 
 
-def default_endpoints() -> tuple[str, ...]:
-    """Where tools connect by default: the listen endpoints of deploy/local.yaml."""
-    if not LOCAL_PLACEMENT.is_file():
+def default_endpoints(secure: bool = False) -> tuple[str, ...]:
+    """Where tools connect by default: the listen endpoints of deploy/local.yaml (of
+    deploy/secure/local.yaml for a secure session)."""
+    path = SECURE_LOCAL_PLACEMENT if secure else LOCAL_PLACEMENT
+    if not path.is_file():
         return ()
-    return load_placement(LOCAL_PLACEMENT).listen_endpoints()
+    return load_placement(path).listen_endpoints()

@@ -9,6 +9,11 @@ Every gmpcc program (services, launch, monitor, echo, hz, inject, router, benchm
     --listen ENDPOINT    repeatable
     --zenoh-config FILE  a Zenoh JSON5 config (deploy/zenoh/*.json5); the flags above override it
     --lease-ms MS        liveliness lease this process announces (transport/link/tx/lease)
+    --certs DIR          TLS only, proving an identity of DIR (`gmpcc certs DIR`), under the
+                         access rules of common.security; with no endpoint given, connect to
+                         deploy/secure/local.yaml
+    --identity NAME      the identity proven with --certs (default: the program's, e.g.
+                         observer for monitor/echo/hz, detector for inject, the service's name)
 
 Defaults (measured on these machines, see /work/shared/DESIGN.md): multicast scouting off (it is
 unreliable in containers), explicit loopback endpoints. A program given no endpoint at all
@@ -38,6 +43,7 @@ import zenoh  # noqa: E402  (after ZENOH_RUNTIME: it is read when Zenoh's runtim
 
 from common import keys
 from common import placement as placement_mod
+from common.security import OBSERVER, Identity, access_control, tls_settings
 
 MODES = ("peer", "client", "router")
 
@@ -63,6 +69,8 @@ class SessionOptions:
     handshake_timeout_ms: int = 2000
     multicast: bool = False
     extra: dict = field(default_factory=dict)   # further "path/in/config": value pairs
+    identity: Identity | None = None   # TLS only, proving this identity (common.security)
+    namespace: str = keys.DEFAULT_NAMESPACE     # where a secure session's access rules apply
 
     @classmethod
     def from_args(cls, args: argparse.Namespace, *, default_connect: bool = True) -> "SessionOptions":
@@ -74,15 +82,27 @@ class SessionOptions:
         connect = tuple(args.connect or ())
         listen = tuple(args.listen or ())
         config_file = args.zenoh_config
+        identity = identity_from_args(args)
         if default_connect and not connect and not listen and not config_file:
-            connect = placement_mod.default_endpoints()
+            connect = placement_mod.default_endpoints(secure=identity is not None)
         lease_ms = args.lease_ms if args.lease_ms is not None else cls.lease_ms
         return cls(mode=args.mode, connect=connect, listen=listen, config_file=config_file,
-                   lease_ms=lease_ms)
+                   lease_ms=lease_ms, identity=identity, namespace=args.ns)
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the common Zenoh flags (and --ns) to a command's parser."""
+def identity_from_args(args: argparse.Namespace, default: str | None = None) -> Identity | None:
+    """The identity of `--certs DIR --identity NAME` (NAME defaulting to `default`, else the
+    program's), None without --certs."""
+    certs = getattr(args, "certs", None)
+    if certs is None:
+        return None
+    name = getattr(args, "identity", None) or default or getattr(args, "default_identity", OBSERVER)
+    return Identity(str(certs), name)
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, identity: str = OBSERVER) -> None:
+    """Add the common Zenoh flags (and --ns) to a command's parser; `identity` is the one
+    proven with --certs when --identity is not given."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--ns", default=keys.DEFAULT_NAMESPACE,
                    help="key namespace (default %(default)s)")
@@ -97,6 +117,12 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--lease-ms", type=int, default=None,
                    help="liveliness lease announced by this process, ms (default 1000, or the "
                         "placement's)")
+    g.add_argument("--certs", default=None, metavar="DIR",
+                   help="TLS only, with the certificates of DIR (gmpcc certs DIR) and the access "
+                        "rules of docs/security.md; default endpoints: deploy/secure/local.yaml")
+    g.add_argument("--identity", default=None, metavar="NAME",
+                   help=f"identity proven with --certs (DIR/NAME.pem; default {identity})")
+    parser.set_defaults(default_identity=identity)
 
 
 def build_config(opts: SessionOptions) -> zenoh.Config:
@@ -121,6 +147,12 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
         cfg.insert_json5(path, json.dumps(int(opts.handshake_timeout_ms)))
     for path, value in opts.extra.items():
         cfg.insert_json5(path, json.dumps(value))
+    if opts.identity is not None:
+        # TLS only, mutual, and the access rules, last: neither the file nor `extra` weakens them
+        settings = {**tls_settings(opts.identity),
+                    "access_control": access_control(opts.namespace)}
+        for path, value in settings.items():
+            cfg.insert_json5(path, json.dumps(value))
     return cfg
 
 
