@@ -33,6 +33,7 @@ from common import keys
 from common.config import ConfigError
 from common.messages import PedestrianDetections
 from common.runtime.session import SessionOptions, add_zenoh_arguments
+from common.security import DETECTOR
 from sim.scenarios import load_scenario
 
 
@@ -73,7 +74,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="publish ids -1 (no detector tracks): the predictor associates")
     p.add_argument("--t0", type=_finite, default=None, metavar="UNIX_S",
                    help="wall time [s since the epoch] of scenario time 0 (default: now)")
-    add_zenoh_arguments(p)
+    add_zenoh_arguments(p, identity=DETECTOR)   # with --certs: whoever publishes detections
 
 
 def detections_at(peds, t_scenario_s: float, stamp_s: float, with_ids: bool) -> PedestrianDetections:

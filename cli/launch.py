@@ -29,16 +29,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ns", default=None, help="override the placement's namespace")
     p.add_argument("--log-dir", default=None, metavar="DIR",
                    help="write each service's log to DIR/NAME.log (default: this terminal)")
+    p.add_argument("--certs", default=None, metavar="DIR",
+                   help="certificates of a secure placement (deploy/secure/*.yaml): each service "
+                        "proves its own identity, DIR/<service>.pem (docs/security.md)")
     p.add_argument("--stop-timeout", type=float, default=5.0, metavar="S",
                    help="time a service gets to stop after SIGTERM before SIGKILL, s")
 
 
-def service_command(placement_path: str, name: str, namespace: str | None) -> list[str]:
+def service_command(placement_path: str, name: str, namespace: str | None,
+                    certs: str | None = None) -> list[str]:
     """The command line that runs one placed service (the placement supplies everything)."""
     cmd = [sys.executable, "-m", "cli", "service", name, "--placement", placement_path,
            "--parent-pid", str(os.getpid())]
     if namespace is not None:
         cmd += ["--ns", namespace]
+    if certs is not None:
+        cmd += ["--certs", certs]
     return cmd
 
 
@@ -60,10 +66,21 @@ def stop_processes(children: dict[str, subprocess.Popen], timeout_s: float) -> N
             proc.wait()
 
 
+def check_certificates(placement, names, certs: str | None) -> None:
+    """A secure placement needs --certs and every service's certificate valid before any
+    starts (ConfigError names the file and the reason)."""
+    from common.security import Identity
+
+    placement.check_certs(certs)
+    for name in names if certs is not None else ():
+        Identity(certs, name).check()
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         placement = load_placement(args.placement)
         host = placement.pick_host(args.host)
+        check_certificates(placement, placement.on_host(host), args.certs)
     except ConfigError as exc:
         print(f"gmpcc launch: {exc}", file=sys.stderr)
         return 2
@@ -88,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             log = open(log_dir / f"{name}.log", "w") if log_dir is not None else None
             # own process group: a Ctrl-C in the terminal reaches the launcher only, and the
             # launcher stops each service by PID in order
-            proc = subprocess.Popen(service_command(args.placement, name, args.ns),
+            proc = subprocess.Popen(service_command(args.placement, name, args.ns, args.certs),
                                     stdout=log, stderr=log, start_new_session=True)
             if log is not None:
                 log.close()
@@ -97,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         svc = placement.services
         print(f"launch: {len(children)} service(s) on host {host}, namespace {ns}; "
               f"endpoints {', '.join(ep for n in names for ep in svc[n].listen) or '-'}; "
-              f"watch with: gmpcc monitor --ns {ns}", flush=True)
+              f"watch with: gmpcc monitor --ns {ns}"
+              + (f" --certs {args.certs}" if args.certs else ""), flush=True)
         reported: set[str] = set()
         while not stop.is_set():
             for name, proc in children.items():

@@ -8,6 +8,7 @@ given); flags override the placement.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 
@@ -16,7 +17,7 @@ import yaml
 from common import keys, registry
 from common.config import ConfigError, WorldConfig, load_yaml
 from common.placement import LOCAL_PLACEMENT, Placement, load_placement
-from common.runtime.session import SessionOptions, add_zenoh_arguments
+from common.runtime.session import SessionOptions, add_zenoh_arguments, identity_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -70,17 +71,23 @@ def resolve(args: argparse.Namespace) -> dict:
     namespace = args.ns
     if placement is not None and args.ns == keys.DEFAULT_NAMESPACE:
         namespace = placement.namespace
+    name = args.service_name or (args.name if ":" not in args.name else None)
+    # a service proves its own name (robot_bridge.pem) unless told otherwise
+    identity = identity_from_args(args, default=name)
     if placement is not None:
+        placement.check_certs(args.certs)
         opts = SessionOptions(
             mode=args.mode or placement.mode,
             connect=tuple(args.connect or placement.connect_for(args.name)),
             listen=tuple(args.listen or svc.listen),
             config_file=args.zenoh_config or placement.resolve(placement.zenoh_config),
-            lease_ms=args.lease_ms or placement.lease_for(args.name))
+            lease_ms=args.lease_ms or placement.lease_for(args.name),
+            identity=identity, namespace=namespace)
     else:
-        opts = SessionOptions.from_args(args)
+        opts = dataclasses.replace(SessionOptions.from_args(args), identity=identity)
+    if identity is not None:
+        identity.check()   # before the node is built: a bad certificate fails at once, named
     rate_hz = args.rate or (svc.rate_hz if svc is not None else None)
-    name = args.service_name or (args.name if ":" not in args.name else None)
     return {"spec": spec, "config_path": config_path, "world": world, "kwargs": kwargs,
             "opts": opts, "namespace": namespace, "rate_hz": rate_hz, "name": name}
 

@@ -27,6 +27,9 @@ DETECTOR = "detector"      # whoever publishes detections (a perception node, gm
 OPERATOR = "operator"      # whoever gives missions (gmpcc go, gmpcc cancel)
 OBSERVER = "observer"      # read-only tools (monitor, echo, hz, status)
 IDENTITIES = (*SERVICE_IDENTITIES, DETECTOR, OPERATOR, OBSERVER)
+# what the world of a demo or a test publishes as: the detections, and the mission's reference
+# path, which the bridge of a mission leaves to the program that starts it (publish_path false)
+HARNESS_IDENTITIES = (DETECTOR, "robot_bridge")
 
 # mission keys (given by the operator, the status by the bridge): placeholders until the
 # mission commands define them in common.keys

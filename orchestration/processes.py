@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.runtime.session import SessionOptions
+from common.security import OBSERVER, Identity
 
 log = logging.getLogger("gmpcc.orchestration")
 
@@ -74,6 +75,7 @@ class ServiceSpec:
     prefix: tuple[str, ...] = ()
     env: dict = field(default_factory=dict)
     log_level: str = "INFO"
+    certs: str | None = None   # TLS only, proving the identity `name` (docs/security.md)
 
     def command(self, namespace: str, python: str = sys.executable) -> list[str]:
         """The command line that runs this service under `namespace`."""
@@ -92,6 +94,8 @@ class ServiceSpec:
             cmd += ["--world", str(self.world)]
         for k, v in self.options.items():
             cmd += ["--set", f"{k}={json.dumps(v)}"]   # JSON is YAML: `--set` reads it back
+        if self.certs is not None:
+            cmd += ["--certs", str(self.certs)]
         return cmd
 
 
@@ -100,25 +104,28 @@ def loopback_mesh(names: Iterable[str], *, host: str = "127.0.0.1",
                   options: dict | None = None, factories: dict | None = None,
                   world: str | None = None, lease_ms: int = 1000,
                   ports: dict | None = None,
-                  extra_connect: tuple[str, ...] = ()) -> list[ServiceSpec]:
+                  extra_connect: tuple[str, ...] = (),
+                  certs: str | None = None) -> list[ServiceSpec]:
     """Specs of services on one host: each listens on its own free port (or `ports[name]`) and
     connects to every other's, a full mesh of peers with no router. Dicts are keyed by name.
 
     `extra_connect` are endpoints every service also connects to: the orchestrating process's
     own listen endpoint (see `ServiceGroup.client_options`), so that whichever side starts
-    later connects at once, with no dependence on Zenoh's connect retry period."""
+    later connects at once, with no dependence on Zenoh's connect retry period. With `certs`
+    the endpoints are tls/ and each service proves its own name's identity."""
     names = list(names)
     ports = dict(ports or {})
     missing = [n for n in names if n not in ports]
     ports.update(zip(missing, free_ports(len(missing), host)))
-    listen = {n: f"tcp/{host}:{ports[n]}" for n in names}
+    scheme = "tls" if certs is not None else "tcp"
+    listen = {n: f"{scheme}/{host}:{ports[n]}" for n in names}
     rates_hz, configs = rates_hz or {}, configs or {}
     options, factories = options or {}, factories or {}
     return [ServiceSpec(name=n, listen=(listen[n],),
                         connect=tuple(listen[o] for o in names if o != n) + tuple(extra_connect),
                         rate_hz=rates_hz.get(n), config=configs.get(n), world=world,
                         options=dict(options.get(n, {})), factory=factories.get(n),
-                        lease_ms=lease_ms)
+                        lease_ms=lease_ms, certs=certs)
             for n in names]
 
 
@@ -128,7 +135,7 @@ def loopback_plan(names: Iterable[str], host: str = "127.0.0.1",
     service connects to (all ports drawn at once, so they are distinct)."""
     names = list(names)
     ports = free_ports(len(names) + 1, host)
-    me = f"tcp/{host}:{ports[-1]}"
+    me = f"{'tls' if kwargs.get('certs') else 'tcp'}/{host}:{ports[-1]}"
     specs = loopback_mesh(names, host=host, ports=dict(zip(names, ports)), extra_connect=(me,),
                           **kwargs)
     return specs, me
@@ -246,11 +253,15 @@ class ServiceGroup:
         eps = [ep for s in self.specs.values() for ep in s.listen]
         return tuple(dict.fromkeys(eps))
 
-    def client_options(self, listen: tuple[str, ...] = (), lease_ms: int = 1000) -> SessionOptions:
+    def client_options(self, listen: tuple[str, ...] = (), lease_ms: int = 1000,
+                       identity: str = OBSERVER) -> SessionOptions:
         """Session options of an orchestrating process: connect to every service and listen on
-        `listen` (the `extra_connect` the services were given, if any)."""
+        `listen` (the `extra_connect` the services were given, if any); with services that
+        have certificates, TLS proving `identity`."""
+        certs = next((s.certs for s in self.specs.values() if s.certs is not None), None)
         return SessionOptions(mode="peer", connect=self.listen_endpoints(), listen=tuple(listen),
-                              lease_ms=lease_ms)
+                              lease_ms=lease_ms, namespace=self.namespace,
+                              identity=Identity(certs, identity) if certs is not None else None)
 
     def check_running(self, tolerate: Iterable[str] = ()) -> None:
         """Raise OrchestraError naming a service that exited (other than those in

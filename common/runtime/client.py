@@ -13,12 +13,14 @@ thread), publishing through one declared publisher per key.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from typing import Any, Callable
 
 import zenoh
 
 from common import codec, keys
 from common.runtime.session import SessionOptions, open_session
+from common.security import may_put
 from common.runtime.tap import LivelinessWatch, Tap
 
 
@@ -57,6 +59,8 @@ class Client:
     def __init__(self, opts: SessionOptions | argparse.Namespace,
                  namespace: str = keys.DEFAULT_NAMESPACE):
         self.namespace = namespace
+        if isinstance(opts, SessionOptions) and opts.identity is not None:
+            opts = dataclasses.replace(opts, namespace=namespace)   # the rules' namespace
         self._session = open_session(opts)
         self._publishers: dict[str, Any] = {}
         self._inboxes: list[Inbox] = []
@@ -129,3 +133,65 @@ class Client:
         self._publishers.clear()
         self._session.close()
         self._session = None
+
+
+class RoleClient:
+    """A Client per identity for a process that plays several roles of a secure deployment (the
+    world of a demo or test: the detector's detections, and the reference path that a mission's
+    bridge leaves to it): `publisher(key)` goes through the first identity the access rules let
+    put on the key, everything else through the first identity. The interface of `Client`."""
+
+    def __init__(self, opts: SessionOptions, namespace: str, identities: tuple[str, ...]):
+        self.namespace = namespace
+        self._clients: dict[str, Client] = {}
+        try:
+            for i, name in enumerate(identities):
+                # only the first listens: the services connect to that endpoint
+                one = dataclasses.replace(opts, identity=dataclasses.replace(opts.identity,
+                                                                             name=name),
+                                          listen=opts.listen if i == 0 else ())
+                self._clients[name] = Client(one, namespace)
+        except BaseException:
+            self.close()
+            raise
+        self._main = next(iter(self._clients.values()))
+
+    def __enter__(self) -> "RoleClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _writer(self, relative_key: str) -> Client:
+        for name, client in self._clients.items():
+            if may_put(name, relative_key):
+                return client
+        return self._main
+
+    def publisher(self, relative_key: str) -> Callable[[Any], None]:
+        return self._writer(relative_key).publisher(relative_key)
+
+    def put_raw(self, relative_key: str, payload: bytes) -> None:
+        self._writer(relative_key).put_raw(relative_key, payload)
+
+    def subscribe(self, relative_key: str, msg_type: type | None = None) -> Inbox:
+        return self._main.subscribe(relative_key, msg_type)
+
+    def tap(self, relative_key_expr: str) -> Tap:
+        return self._main.tap(relative_key_expr)
+
+    def liveliness(self, relative_key_expr: str = f"{keys.ALIVE_PREFIX}/**") -> LivelinessWatch:
+        return self._main.liveliness(relative_key_expr)
+
+    def close(self) -> None:
+        for client in self._clients.values():
+            client.close()
+
+
+def harness_client(opts: SessionOptions, namespace: str,
+                   identities: tuple[str, ...]) -> Client | RoleClient:
+    """The session(s) of a harness that publishes as `identities`: one plain Client for a plain
+    session, a RoleClient for a secure one."""
+    if opts.identity is None:
+        return Client(opts, namespace)
+    return RoleClient(opts, namespace, identities)

@@ -96,7 +96,8 @@ def identity_from_args(args: argparse.Namespace, default: str | None = None) -> 
     certs = getattr(args, "certs", None)
     if certs is None:
         return None
-    name = getattr(args, "identity", None) or default or getattr(args, "default_identity", OBSERVER)
+    name = (getattr(args, "identity", None) or default
+            or getattr(args, "default_identity", None) or OBSERVER)
     return Identity(str(certs), name)
 
 
