@@ -10,7 +10,13 @@ overruns, rejected messages, per-input age of the newest message.
     gmpcc monitor --once --json      one snapshot, then exit; waits up to --wait s (default 2.5)
                                      for a diagnostics message from every live service
 Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
-           "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...}}}}
+           "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...},
+           "links": {ENDPOINT: IDENTITY or null}}},
+           "monitor_links": {ENDPOINT: IDENTITY or null}, "not_linked": [TEXT, ...]}
+
+Links: a service's connect endpoints without a link (its diagnostics' links; with TLS a failed
+handshake is otherwise only retried, zenoh issue #2720) and this monitor's own, each listed as
+NOT LINKED under the table, the monitor's with the reason its own TLS handshake finds.
 """
 from __future__ import annotations
 
@@ -23,7 +29,8 @@ import time
 
 from common import codec, keys
 from common import messages as m
-from common.runtime.session import add_zenoh_arguments, open_session
+from common.runtime.links import link_status, probe_reason
+from common.runtime.session import SessionOptions, add_zenoh_arguments, open_session
 from common.runtime.tap import LivelinessWatch, Tap
 
 
@@ -46,6 +53,8 @@ class MonitorState:
         self.alive: dict[str, bool] = {}
         self.diag: dict[str, m.ServiceDiagnostics] = {}
         self.rejected_diag = 0
+        self.own_links: dict[str, str | None] = {}   # this monitor's connect endpoints
+        self.own_reasons: dict[str, str] = {}        # why one of them has no link
 
     def _service(self, full_key: str, prefix: str) -> str:
         return keys.split(self.namespace, full_key)[len(prefix) + 1:]
@@ -81,8 +90,14 @@ class MonitorState:
                 "overruns": d.overruns if d else None,
                 "rejected": d.rejected if d else None,
                 "inputs": dict(d.inputs) if d else {},
+                "links": dict((d.extra or {}).get("links") or {}) if d else {},
             }
-        return {"services": services}
+        not_linked = [f"{name} -> {ep}" for name, s in services.items() if s["alive"]
+                      for ep, who in s["links"].items() if who is None]
+        not_linked += [f"monitor -> {ep}: {self.own_reasons.get(ep, 'no link')}"
+                       for ep, who in self.own_links.items() if who is None]
+        return {"services": services, "monitor_links": dict(self.own_links),
+                "not_linked": not_linked}
 
 
 def _fmt(value, spec: str) -> str:
@@ -108,6 +123,7 @@ def render_table(snapshot: dict) -> str:
             f"{_fmt(s['overruns'], 'd'):>6}{_fmt(s['rejected'], 'd'):>6}  {' '.join(ins)}")
     if len(rows) == 1:
         rows.append("(no service seen yet)")
+    rows += [f"NOT LINKED {text}" for text in snapshot.get("not_linked", ())]
     return "\n".join(rows)
 
 
@@ -116,9 +132,18 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     state = MonitorState(args.ns)
-    with open_session(args) as session:
+    opts = SessionOptions.from_args(args)
+    with open_session(opts) as session:
         watch = LivelinessWatch(session, f"{args.ns}/{keys.ALIVE_PREFIX}/**")
         tap = Tap(session, f"{args.ns}/{keys.DIAG_PREFIX}/**")
+
+        def own_links() -> None:
+            state.own_links = link_status(session, opts.connect)
+            for ep, who in state.own_links.items():
+                if who is not None:
+                    state.own_reasons.pop(ep, None)
+                elif ep not in state.own_reasons:   # one probe per loss, not one per refresh
+                    state.own_reasons[ep] = probe_reason(ep, opts.identity)
         try:
             if args.once:
                 deadline = time.monotonic() + args.wait
@@ -127,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                     if state.complete():
                         break
                 state.update(watch.changes(), tap.take())
+                own_links()
                 print(json.dumps(state.snapshot()) if args.json else render_table(state.snapshot()))
                 return 0
             refreshes = 0
@@ -137,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
                 while not stop.is_set() and time.monotonic() < next_t:
                     state.update(watch.changes(), tap.take(min(0.05, args.period)))
                 state.update(watch.changes(), tap.take())
+                own_links()
                 snap = state.snapshot()
                 if args.json:
                     print(json.dumps(snap), flush=True)

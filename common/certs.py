@@ -253,3 +253,40 @@ def check_identity(certs_dir: str | Path, identity: str,
                                            serialization.PublicFormat.SubjectPublicKeyInfo):
         raise CertificateError(files.key, f"does not belong to the certificate {files.cert}")
     return files
+
+
+def probe_tls(endpoint: str, certs_dir: str | Path, identity: str, timeout_s: float = 1.0) -> str:
+    """A TLS handshake of our own with `endpoint` (tls/HOST:PORT), as `identity` of `certs_dir`
+    and checking the other end as Zenoh does (our CA, the address named in its certificate):
+    the reason a Zenoh link there does not come up, in words."""
+    import socket
+    import ssl
+
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    host = host.strip("[]")
+    files = IdentityFiles.of(certs_dir, identity)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.load_verify_locations(files.ca)
+    ctx.load_cert_chain(files.cert, files.key)
+    try:
+        raw = socket.create_connection((host, int(port)), timeout=timeout_s)
+    except OSError as exc:
+        return f"no TCP connection ({exc.strerror or exc}): the host down or nothing listening"
+    try:
+        with ctx.wrap_socket(raw, server_hostname=host) as tls:
+            # TLS 1.3: a server refusing our certificate says so after the handshake
+            tls.settimeout(min(timeout_s, 0.5))
+            try:
+                tls.recv(1)
+            except (TimeoutError, socket.timeout):
+                pass
+            return ("the TLS handshake succeeds as " + identity + ": the link should come up "
+                    "(check the other side's log)")
+    except ssl.SSLCertVerificationError as exc:
+        return (f"TLS refused: the certificate at {endpoint} does not verify against {files.ca} "
+                f"({exc.verify_message}): another CA, expired, or not naming {host}")
+    except ssl.SSLError as exc:
+        return f"TLS refused by {endpoint} ({exc.reason or exc}): it does not accept our " \
+               f"certificate {files.cert} (another CA, or expired)"
+    except OSError as exc:
+        return f"TLS handshake failed ({exc})"

@@ -81,9 +81,14 @@ def token_table() -> dict[str, tuple[str, ...]]:
     return {alive_key(s): (s,) for s in SERVICE_IDENTITIES}
 
 
+def writers(relative_key: str) -> tuple[str, ...]:
+    """The identities the table lets put on `relative_key`."""
+    return write_table().get(relative_key, ())
+
+
 def may_put(identity: str, relative_key: str) -> bool:
     """True if the table lets `identity` put on `relative_key`."""
-    return identity in write_table().get(relative_key, ())
+    return identity in writers(relative_key)
 
 
 def access_control(namespace: str) -> dict:

@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from typing import Any, Callable
 
 import zenoh
 
 from common import codec, keys
+from common.runtime.links import link_status
 from common.runtime.session import SessionOptions, open_session
-from common.security import may_put
+from common.config import ConfigError
+from common.security import may_put, writers
 from common.runtime.tap import LivelinessWatch, Tap
 
 
@@ -57,11 +60,16 @@ class Client:
     """An open session bound to a namespace; a context manager that closes everything."""
 
     def __init__(self, opts: SessionOptions | argparse.Namespace,
-                 namespace: str = keys.DEFAULT_NAMESPACE):
+                 namespace: str = keys.DEFAULT_NAMESPACE, *, check_rules: bool = True):
         self.namespace = namespace
-        if isinstance(opts, SessionOptions) and opts.identity is not None:
+        if isinstance(opts, argparse.Namespace):
+            opts = SessionOptions.from_args(opts)
+        if opts.identity is not None:
             opts = dataclasses.replace(opts, namespace=namespace)   # the rules' namespace
+        # a put the access rules drop is dropped silently where it arrives: refuse it here
+        self.identity = opts.identity.name if opts.identity is not None and check_rules else None
         self._session = open_session(opts)
+        self._connect = opts.connect
         self._publishers: dict[str, Any] = {}
         self._inboxes: list[Inbox] = []
         self._watches: list[LivelinessWatch] = []
@@ -76,6 +84,10 @@ class Client:
     def _publisher(self, relative_key: str):
         pub = self._publishers.get(relative_key)
         if pub is None:
+            if self.identity is not None and not may_put(self.identity, relative_key):
+                raise ConfigError("--identity", f"{self.identity} may not put "
+                                  f"{keys.key(self.namespace, relative_key)} (may: "
+                                  f"{', '.join(writers(relative_key)) or 'nobody'})")
             pub = self._session.declare_publisher(keys.key(self.namespace, relative_key))
             self._publishers[relative_key] = pub
         return pub
@@ -108,6 +120,19 @@ class Client:
         watch = LivelinessWatch(self._session, keys.key(self.namespace, relative_key_expr))
         self._watches.append(watch)
         return watch
+
+    def links(self) -> dict[str, str | None]:
+        """{connect endpoint: the identity proven there ('' without TLS), None: no link}."""
+        return link_status(self._session, self._connect)
+
+    def wait_linked(self, timeout_s: float) -> bool:
+        """Wait until every connect endpoint has a link; False if one has none by the deadline."""
+        deadline = time.monotonic() + timeout_s
+        while any(who is None for who in self.links().values()):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        return True
 
     def close(self) -> None:
         if self._session is None:

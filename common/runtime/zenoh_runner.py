@@ -46,9 +46,11 @@ import zenoh
 
 from common import codec, keys
 from common import messages as m
+from common.runtime.links import LinkWatch, link_status
 from common.runtime.node import LATEST, InputState, Node
 from common.runtime.session import SessionOptions, effective_mode, open_session
 from common.runtime.stats import TimingWindow
+from common.security import Identity
 
 log = logging.getLogger("gmpcc.runtime")
 
@@ -149,7 +151,8 @@ class ZenohRunner:
     def __init__(self, node: Node, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE,
                  *, rate_hz: float | None = None, name: str | None = None,
                  diag_period_s: float = 1.0, latest_pending: int = 64,
-                 parent_pid: int | None = None):
+                 parent_pid: int | None = None, connect: tuple[str, ...] = (),
+                 identity: Identity | None = None):
         self.node = node
         self.session = session
         self.namespace = namespace
@@ -183,6 +186,9 @@ class ZenohRunner:
         self._tick_errors_logged: set = set()
         self._window = TimingWindow()
         self._host = socket.gethostname()
+        # the endpoints this service connects to: which have a link, in the diagnostics and log
+        self.connect = tuple(connect)
+        self._link_watch = LinkWatch(self.name, self.connect, identity)
 
     # --- setup / teardown ---------------------------------------------------------------------
     def declare(self) -> None:
@@ -268,6 +274,10 @@ class ZenohRunner:
         except Exception as exc:
             extra = {"diagnostics_error": f"{type(exc).__name__}: {exc}"[:200]}
         extra["tick_errors"] = self.tick_errors
+        if self.connect:
+            links = link_status(self.session, self.connect)
+            self._link_watch.update(links)
+            extra["links"] = links
         if self.tick_on is not None:
             extra["ticks_triggered"] = self.triggered_ticks
         return m.ServiceDiagnostics(
@@ -376,7 +386,7 @@ def run_service(node: Node, opts: SessionOptions, namespace: str = keys.DEFAULT_
         return 0
     try:
         runner = ZenohRunner(node, session, namespace, rate_hz=rate_hz, name=name,
-                             parent_pid=parent_pid)
+                             parent_pid=parent_pid, connect=opts.connect, identity=opts.identity)
         runner_box["runner"] = runner
         if stop_requested.is_set():
             return 0

@@ -49,7 +49,7 @@ def attack(rogue_opts: SessionOptions, observer_opts: SessionOptions, namespace:
         if not first:
             raise RuntimeError("the observer receives no robot/state: nothing to measure")
         try:
-            rogue = Client(rogue_opts, namespace)
+            rogue = Client(rogue_opts, namespace, check_rules=False)
         except Exception as exc:  # noqa: BLE001 - a session refused at open is a result
             return {"samples": 0, "hijacked": 0, "lateral_max_m": 0.0, "sent": 0,
                     "rogue_open_error": str(exc)}
@@ -57,11 +57,16 @@ def attack(rogue_opts: SessionOptions, observer_opts: SessionOptions, namespace:
             put = rogue.publisher(keys.ROBOT_CMD)
             stop = threading.Event()
             sent = 0
-            time.sleep(link_wait_s)   # noqa: the rogue's links come up (or never do)
+            rogue.wait_linked(link_wait_s)   # a refused rogue's links never come up
             states.take()
             start = time.monotonic()
-            samples = hijacked = 0
-            lateral_max_m = 0.0
+            tally = {"samples": 0, "hijacked": 0, "lateral_max_m": 0.0}
+
+            def count(batch) -> None:
+                for s in batch:
+                    tally["samples"] += 1
+                    tally["hijacked"] += is_rogue(s)
+                    tally["lateral_max_m"] = max(tally["lateral_max_m"], abs(s.y_m))
             slot = 0
             period_s = 1.0 / rate_hz
             while time.monotonic() - start < duration_s and not stop.is_set():
@@ -69,19 +74,11 @@ def attack(rogue_opts: SessionOptions, observer_opts: SessionOptions, namespace:
                                     accel_mps2=ROGUE_ACCEL_MPS2, valid_for_s=0.25, seq=sent,
                                     status="ok"))
                 sent += 1
-                for s in states.take():
-                    samples += 1
-                    hijacked += is_rogue(s)
-                    lateral_max_m = max(lateral_max_m, abs(s.y_m))
+                count(states.take())
                 slot = max(slot + 1, math.floor((time.monotonic() - start) / period_s) + 1)
                 stop.wait(max(0.0, start + slot * period_s - time.monotonic()))
-            time.sleep(0.1)   # noqa: the last states of the attack window
-            for s in states.take():
-                samples += 1
-                hijacked += is_rogue(s)
-                lateral_max_m = max(lateral_max_m, abs(s.y_m))
-    return {"samples": samples, "hijacked": hijacked, "lateral_max_m": round(lateral_max_m, 3),
-            "sent": sent}
+            count(states.take(0.1))   # the states still on their way
+    return {**tally, "lateral_max_m": round(tally["lateral_max_m"], 3), "sent": sent}
 
 
 def main(argv=None) -> int:
