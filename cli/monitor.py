@@ -11,8 +11,8 @@ overruns, rejected messages, per-input age of the newest message.
                                      for a diagnostics message from every live service
 Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
            "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...},
-           "links": {ENDPOINT: IDENTITY or null}}},
-           "monitor_links": {ENDPOINT: IDENTITY or null}, "not_linked": [TEXT, ...]}
+           "links": {ENDPOINT: IDENTITY or null}}}, "not_linked": [TEXT, ...]}
+("links" only for a service that connects to endpoints, "not_linked" only when one has no link)
 
 Links: a service's connect endpoints without a link (its diagnostics' links; with TLS a failed
 handshake is otherwise only retried, zenoh issue #2720) and this monitor's own, each listed as
@@ -90,14 +90,18 @@ class MonitorState:
                 "overruns": d.overruns if d else None,
                 "rejected": d.rejected if d else None,
                 "inputs": dict(d.inputs) if d else {},
-                "links": dict((d.extra or {}).get("links") or {}) if d else {},
             }
+            links = (d.extra or {}).get("links") if d else None
+            if links:   # a service that connects to other endpoints
+                services[name]["links"] = dict(links)
         not_linked = [f"{name} -> {ep}" for name, s in services.items() if s["alive"]
-                      for ep, who in s["links"].items() if who is None]
+                      for ep, who in s.get("links", {}).items() if who is None]
         not_linked += [f"monitor -> {ep}: {self.own_reasons.get(ep, 'no link')}"
                        for ep, who in self.own_links.items() if who is None]
-        return {"services": services, "monitor_links": dict(self.own_links),
-                "not_linked": not_linked}
+        snap = {"services": services}
+        if not_linked:
+            snap["not_linked"] = not_linked
+        return snap
 
 
 def _fmt(value, spec: str) -> str:
