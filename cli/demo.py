@@ -49,6 +49,7 @@ import yaml
 
 from common.config import ConfigError, WorldConfig, load_yaml
 from common.placement import LOCAL_PLACEMENT, load_placement
+from common.security import HARNESS_IDENTITIES
 
 EXIT_OK, EXIT_FAILED_RUN, EXIT_USAGE, EXIT_SERVICES = 0, 1, 2, 3
 METHODS = ("guidance", "lmpcc")
@@ -89,6 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the services' logs here (default: a temporary folder, removed "
                         "after a successful run)")
     p.add_argument("--quiet", action="store_true", help="only the summary")
+    p.add_argument("--secure", action="store_true",
+                   help="TLS only, each service proving its identity under the access rules "
+                        "(docs/security.md), with certificates made in a temporary folder")
 
 
 def _pairs(items: list[str], what: str) -> dict:
@@ -244,15 +248,16 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     # zenoh (through the orchestra) only once the arguments are good
-    from common.runtime.client import Client
+    from common.runtime.client import harness_client
     from orchestration.processes import OrchestraError, ServiceGroup, fresh_namespace, loopback_plan
 
     namespace = fresh_namespace("demo")
     keep_logs = args.log_dir is not None
     log_dir = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-demo-"))
+    certs = _demo_certs(log_dir) if args.secure else None
     specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
                               options=plan["options"], factories=plan["factories"],
-                              world=args.world)
+                              world=args.world, certs=certs)
     group = ServiceGroup(specs, namespace, log_dir)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
@@ -261,11 +266,14 @@ def run(args: argparse.Namespace) -> int:
     say(f"gmpcc demo: {scenario.name}, method {args.method}, seed {args.seed}: starting "
         f"{', '.join(plan['names'])} (namespace {namespace}, logs {log_dir})")
     say("gmpcc demo: watch it live with: gmpcc monitor --ns " + namespace + " "
-        + " ".join(f"-e {ep}" for ep in group.listen_endpoints()))
+        + " ".join(f"-e {ep}" for ep in group.listen_endpoints())
+        + (f" --certs {certs}" if certs else ""))
     mission = None
     code = EXIT_SERVICES
     try:
-        with Client(group.client_options(listen=(me,)), namespace) as link:
+        # this process is the world: the detections, and the path the bridge leaves to it
+        with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
+                            namespace, HARNESS_IDENTITIES) as link:
             try:
                 group.start()
                 say("gmpcc demo: pids " + ", ".join(f"{n} {p}" for n, p in group.pids.items())
@@ -309,6 +317,15 @@ def run(args: argparse.Namespace) -> int:
     elif not ok:
         say(f"gmpcc demo: logs kept in {log_dir}")
     return code
+
+
+def _demo_certs(log_dir: Path) -> str:
+    """Certificates for one secure demo, in the run's (temporary or kept) log folder."""
+    from common.certs import make_certs
+    from common.security import IDENTITIES
+
+    make_certs(log_dir / "certs", IDENTITIES, days=1, force=True)   # the run's own folder
+    return str(log_dir / "certs")
 
 
 def _mission(group, link, scenario, args, world, stop, say):

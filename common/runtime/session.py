@@ -152,6 +152,8 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
         # TLS only, mutual, and the access rules, last: neither the file nor `extra` weakens them
         settings = {**tls_settings(opts.identity),
                     "access_control": access_control(opts.namespace)}
+        if not opts.listen:   # not Zenoh's default listener (tcp, on every interface)
+            settings["listen/endpoints"] = []
         for path, value in settings.items():
             cfg.insert_json5(path, json.dumps(value))
     return cfg

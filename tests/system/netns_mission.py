@@ -42,9 +42,10 @@ import numpy as np
 from common import keys
 from common import messages as m
 from common.config import WorldConfig
-from common.runtime.client import Client
+from common.runtime.client import harness_client
 from orchestration.mission import reference_path_msg
 from common.runtime.session import SessionOptions, add_zenoh_arguments
+from common.security import HARNESS_IDENTITIES
 from sim.scenarios import load_scenario
 
 LOOP_PERIOD_S = 0.01   # the recorder's poll period: well below the 20 ms of robot/state
@@ -84,7 +85,9 @@ def main(argv=None) -> int:
     out = sys.stdout
     started = time.monotonic()
     alive_prefix = keys.key(args.ns, keys.ALIVE_PREFIX) + "/"
-    with Client(SessionOptions.from_args(args, default_connect=False), args.ns) as link:
+    # the world publishes detections and the mission's path (as HARNESS_IDENTITIES with --certs)
+    with harness_client(SessionOptions.from_args(args, default_connect=False), args.ns,
+                        HARNESS_IDENTITIES) as link:
         watch = link.liveliness()
         inboxes = {kind: link.subscribe(key) for kind, key in (
             ("state", keys.ROBOT_STATE), ("cmd", keys.ROBOT_CMD), ("plan", keys.MPCC_PLAN),

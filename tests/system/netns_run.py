@@ -150,6 +150,8 @@ class PlacedService(ServiceSpec):
                "--parent-pid", str(os.getpid())]
         for k, v in self.options.items():
             cmd += ["--set", f"{k}={json.dumps(v)}"]   # JSON is YAML: `--set` reads it back
+        if self.certs is not None:
+            cmd += ["--certs", str(self.certs)]
         return cmd
 
 
@@ -161,7 +163,8 @@ class SplitRun:
     """
 
     def __init__(self, log_dir: Path, scenario: str = "headon-2", seed: int = 0,
-                 options: dict[str, dict] | None = None):
+                 options: dict[str, dict] | None = None, *, robot_placement: Path = ROBOT_PLACEMENT,
+                 laptop_placement: Path = LAPTOP_PLACEMENT, certs: str | None = None):
         self.log_dir = Path(log_dir)
         self.scenario_name = scenario
         self.scenario = load_scenario(scenario)
@@ -172,8 +175,9 @@ class SplitRun:
         self.net = NetnsPair(f"gm{tag}")
         self.ns = f"t{tag}"                       # key namespace, unique as well
         opts = options or {}
-        self.robot = load_placement(ROBOT_PLACEMENT)
-        self.laptop = load_placement(LAPTOP_PLACEMENT)
+        self.certs = certs   # the secure placements (deploy/secure/): TLS, each its identity
+        self.robot = load_placement(robot_placement)
+        self.laptop = load_placement(laptop_placement)
         specs = []
         for side, placement in (("robot", self.robot), ("laptop", self.laptop)):
             for name in placement.services:
@@ -182,7 +186,7 @@ class SplitRun:
                 specs.append(PlacedService(
                     name=name, listen=tuple(placement.services[name].listen), options=extra,
                     prefix=tuple(self.net.argv(side, [])), placement=placement.source,
-                    log_level="WARNING"))
+                    log_level="WARNING", certs=certs))
         self.group = ServiceGroup(specs, self.ns, self.log_dir)
         self.mission: subprocess.Popen | None = None
         self.log = RunLog(self.log_dir / f"mission-{tag}.jsonl")
@@ -203,9 +207,12 @@ class SplitRun:
                 "--scenario", self.scenario_name, "--seed", str(self.seed),
                 "--wait-for", ",".join(self.group.names),
                 "--zenoh-config", str(self.robot.resolve(self.robot.zenoh_config)),
-                "--listen", MISSION_LISTEN]
+                "--listen", MISSION_LISTEN if self.certs is None else
+                "tls/" + MISSION_LISTEN.split("/", 1)[1]]
+        if self.certs is not None:
+            argv += ["--certs", self.certs]
         for ep in dict.fromkeys(self.robot.listen_endpoints() + self.laptop.listen_endpoints()):
-            if not ep.startswith("tcp/127."):   # the other host's loopback is not reachable
+            if "/127." not in ep:   # the other host's loopback is not reachable
                 argv += ["--connect", ep]
         return argv
 
