@@ -96,6 +96,9 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
     parser.add_argument("--ready-timeout", type=float, default=120.0, metavar="S")
     parser.add_argument("--log-dir", default=None, metavar="DIR")
     parser.add_argument("--json", metavar="PATH", help="write the results here")
+    parser.add_argument("--secure", action="store_true",
+                        help="TLS only under the access rules (docs/security.md), certificates "
+                             "made in a temporary folder")
 
 
 def _stats_ms(samples_s: list[float]) -> dict:
@@ -296,17 +299,20 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     }
 
 
-def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path) -> dict:
+def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path,
+            certs: str | None = None) -> dict:
     """One launch of the services (fresh processes, ports and namespace) and its trials."""
-    from common.runtime.client import Client
+    from common.runtime.client import harness_client
+    from common.security import HARNESS_IDENTITIES
     from orchestration.processes import ServiceGroup, fresh_namespace, loopback_plan
 
     namespace = fresh_namespace("lat")
     specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
                               options=plan["options"], factories=plan["factories"],
-                              world=args.world)
+                              world=args.world, certs=certs)
     group = ServiceGroup(specs, namespace, log_dir)
-    with Client(group.client_options(listen=(me,)), namespace) as link:
+    with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
+                        namespace, HARNESS_IDENTITIES) as link:
         try:
             group.start()
             res = measure(group, link, scenario, args.seed, trials=args.trials,
@@ -336,7 +342,7 @@ def _service_rows(services: dict, names: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace, kind: str = "latency") -> int:
-    from cli.demo import plan_services, timing_table
+    from cli.demo import demo_certs, plan_services, timing_table
     from orchestration.processes import OrchestraError
     from sim.scenarios import load_scenario
 
@@ -366,11 +372,12 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
           f"launch(es) x {args.trials} trials every ~{args.interval:g} s", file=sys.stderr,
           flush=True)
     launches = []
+    certs = demo_certs(log_root) if args.secure else None
     try:
         for i in range(args.launches):
             if stop.is_set():
                 break
-            res = _launch(plan, scenario, args, world, stop, log_root / f"launch{i}")
+            res = _launch(plan, scenario, args, world, stop, log_root / f"launch{i}", certs)
             launches.append(res)
             e2e = res["latency_ms"]["e2e"]
             print(f"gmpcc bench latency: launch {i + 1}/{args.launches} ({res['namespace']}): "
@@ -407,6 +414,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
                            "launches (each launch has its own phase between the services' tick "
                            "schedules); see common/commands/bench_latency.py"),
             "method": args.method, "scenario": base.name, "seed": args.seed,
+            "secure": bool(args.secure),
             "interval_s": args.interval, "launches": len(launches),
             "rates_hz": {n: s["target_hz"] for n, s in services.items()},
             "latency_ms": lat, "trials": trials, "completed": completed, "lost": lost,

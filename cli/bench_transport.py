@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 import time
 
 import numpy as np
@@ -26,6 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str) -> None:
     parser.add_argument("--peds", type=int, default=16, help="pedestrians in the predictions")
     parser.add_argument("--steps", type=int, default=121, help="prediction steps (k)")
     parser.add_argument("--json", default=None, metavar="PATH", help="write the results here")
+    if kind == "transport":
+        parser.add_argument("--secure", action="store_true",
+                            help="also one hop over TLS under the access rules (certificates "
+                                 "made in a temporary folder), beside TCP in the same run")
 
 
 def predictions(peds: int, steps: int, seed: int = 0) -> m.PedestrianPredictions:
@@ -78,21 +83,55 @@ def run_transport(args) -> dict:
                 f"peds.predictions {args.peds}x{args.steps}":
                     codec.encode(predictions(args.peds, args.steps))}
     results = {}
-    pp = PingPong()
-    try:
-        for label, payload in payloads.items():
-            rtt = np.asarray(pp.round_trips(payload, args.samples))
-            one_hop = percentiles_us(rtt / 2)
-            results[label] = {"bytes": len(payload), "one_hop": one_hop,
-                              "round_trip": percentiles_us(rtt)}
-            print(f"{label:<28} {len(payload):>7} B  one hop p50 {one_hop['p50_us']:7.1f} us"
-                  f"  p99 {one_hop['p99_us']:7.1f} us  (round trip p50 "
-                  f"{results[label]['round_trip']['p50_us']:.1f} us)")
-    finally:
-        pp.close()
+    with tempfile.TemporaryDirectory(prefix="gmpcc-bench-certs-") as tmp:
+        certs = None
+        if getattr(args, "secure", False):
+            from common.certs import make_certs
+            from common.security import IDENTITIES
+
+            certs = f"{tmp}/certs"
+            make_certs(certs, IDENTITIES, days=1)
+        pps = {"tcp": PingPong()}
+        try:
+            if certs is not None:
+                pps["tls"] = PingPong(certs=certs)
+            for label, payload in payloads.items():
+                # TCP and TLS in turns of a few hundred, so a drift of the machine's speed
+                # reaches both alike
+                rtts = {link: [] for link in pps}
+                chunk = max(1, min(250, args.samples))
+                while len(rtts["tcp"]) < args.samples:
+                    n = min(chunk, args.samples - len(rtts["tcp"]))
+                    for link, pp in pps.items():
+                        rtts[link] += pp.round_trips(payload, n, warmup=10 if rtts[link] else 100)
+                results[label] = _hop_figures(label, payload, rtts)
+        finally:
+            for pp in pps.values():
+                pp.close()
     ok = results["1 KiB"]["one_hop"]["p50_us"] < 200.0
     print(f"target one-hop p50 < 200 us for 1 KiB: {'met' if ok else 'NOT met'}")
     return results
+
+
+def _hop_figures(label: str, payload: bytes, rtts: dict[str, list[float]]) -> dict:
+    """One payload's figures (TCP's at the top level, TLS's under "tls" with the ratios)."""
+    out: dict = {"bytes": len(payload)}
+    for link, samples in rtts.items():
+        rtt = np.asarray(samples)
+        fig = {"one_hop": percentiles_us(rtt / 2), "round_trip": percentiles_us(rtt)}
+        if link == "tcp":
+            out.update(fig)
+        else:
+            fig["ratio_p50"] = round(fig["one_hop"]["p50_us"] / out["one_hop"]["p50_us"], 3)
+            fig["ratio_p99"] = round(fig["one_hop"]["p99_us"] / out["one_hop"]["p99_us"], 3)
+            out[link] = fig
+        hop = fig["one_hop"]
+        ratio = (f"  x{fig['ratio_p50']:.2f} / x{fig['ratio_p99']:.2f} of TCP"
+                 if link != "tcp" else "")
+        print(f"{label:<28} {len(payload):>7} B  {link.upper()} one hop p50 {hop['p50_us']:7.1f} us"
+              f"  p99 {hop['p99_us']:7.1f} us  (round trip p50 "
+              f"{fig['round_trip']['p50_us']:.1f} us){ratio}")
+    return out
 
 
 def run(args, kind: str) -> int:

@@ -254,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
     namespace = fresh_namespace("demo")
     keep_logs = args.log_dir is not None
     log_dir = Path(args.log_dir) if keep_logs else Path(tempfile.mkdtemp(prefix="gmpcc-demo-"))
-    certs = _demo_certs(log_dir) if args.secure else None
+    certs = demo_certs(log_dir) if args.secure else None
     specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
                               options=plan["options"], factories=plan["factories"],
                               world=args.world, certs=certs)
@@ -319,8 +319,9 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-def _demo_certs(log_dir: Path) -> str:
-    """Certificates for one secure demo, in the run's (temporary or kept) log folder."""
+def demo_certs(log_dir: Path) -> str:
+    """Certificates for one secure run (demo, bench latency), in its (temporary or kept) log
+    folder."""
     from common.certs import make_certs
     from common.security import IDENTITIES
 

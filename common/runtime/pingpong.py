@@ -17,19 +17,32 @@ import time
 
 import zenoh
 
+from common import keys
 from common.runtime.session import SessionOptions, open_session
+from common.security import Identity
 
 STOP = b"\x00stop"
+# over TLS (`certs`), a hop the access rules allow, checked as every message of a secure
+# deployment is: the ping side is the MPCC putting robot/cmd, the pong side the robot bridge
+# answering on robot/state
+SECURE_ROLES = (("mpcc", keys.ROBOT_CMD), ("robot_bridge", keys.ROBOT_STATE))
 
 
-def _keys(namespace: str) -> tuple[str, str]:
+def _keys(namespace: str, secure: bool = False) -> tuple[str, str]:
+    if secure:
+        return tuple(keys.key(namespace, rel) for _who, rel in SECURE_ROLES)
     return f"{namespace}/bench/ping", f"{namespace}/bench/pong"
 
 
-def pong(listen: str, namespace: str) -> int:
+def _options(namespace: str, certs: str | None, side: int, **endpoints) -> SessionOptions:
+    identity = Identity(certs, SECURE_ROLES[side][0]) if certs is not None else None
+    return SessionOptions(identity=identity, namespace=namespace, **endpoints)
+
+
+def pong(listen: str, namespace: str, certs: str | None = None) -> int:
     """Echo every ping until the STOP payload."""
-    ping_key, pong_key = _keys(namespace)
-    with open_session(SessionOptions(listen=(listen,))) as session:
+    ping_key, pong_key = _keys(namespace, certs is not None)
+    with open_session(_options(namespace, certs, 1, listen=(listen,))) as session:
         sub = session.declare_subscriber(ping_key, zenoh.handlers.FifoChannel(16))
         pub = session.declare_publisher(pong_key, express=True)
         while True:
@@ -43,23 +56,25 @@ def pong(listen: str, namespace: str) -> int:
     return 0
 
 
-def free_endpoint() -> str:
-    """A loopback TCP endpoint on a port free right now."""
+def free_endpoint(scheme: str = "tcp") -> str:
+    """A loopback endpoint on a TCP port free right now."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return f"{scheme}/127.0.0.1:{s.getsockname()[1]}"
 
 
 class PingPong:
-    """A pong process and the ping side's session; `round_trips(payload, n)` in seconds."""
+    """A pong process and the ping side's session; `round_trips(payload, n)` in seconds. With
+    `certs` (a `gmpcc certs` folder) both sides speak TLS under the access rules."""
 
-    def __init__(self, namespace: str = "gmpccbench"):
+    def __init__(self, namespace: str = "gmpccbench", certs: str | None = None):
         self.namespace = namespace
-        self.endpoint = free_endpoint()
+        self.endpoint = free_endpoint("tls" if certs is not None else "tcp")
+        extra = ["--certs", certs] if certs is not None else []
         self.proc = subprocess.Popen([sys.executable, "-m", "common.runtime.pingpong",
-                                      "--listen", self.endpoint, "--ns", namespace])
-        self.session = open_session(SessionOptions(connect=(self.endpoint,)))
-        ping_key, pong_key = _keys(namespace)
+                                      "--listen", self.endpoint, "--ns", namespace, *extra])
+        self.session = open_session(_options(namespace, certs, 0, connect=(self.endpoint,)))
+        ping_key, pong_key = _keys(namespace, certs is not None)
         self._sub = self.session.declare_subscriber(pong_key, zenoh.handlers.FifoChannel(16))
         self._pub = self.session.declare_publisher(ping_key, express=True)
         deadline = time.monotonic() + 30.0
@@ -98,8 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="pong side of gmpcc bench transport")
     p.add_argument("--listen", required=True)
     p.add_argument("--ns", default="gmpccbench")
+    p.add_argument("--certs", default=None)
     args = p.parse_args(argv)
-    return pong(args.listen, args.ns)
+    return pong(args.listen, args.ns, args.certs)
 
 
 if __name__ == "__main__":

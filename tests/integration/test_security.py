@@ -10,6 +10,7 @@ shows that the count is not blind.
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import os
@@ -180,10 +181,15 @@ def test_observer_sees_the_robot_state(mesh, certs):
         assert sorted(c.links().values()) == sorted(MESH), c.links()   # each proved its name
 
 
-@pytest.mark.parametrize("who", ["plain-tcp", "other-ca"])
+@pytest.mark.parametrize("who", ["plain-tcp", "tls-without-certificate", "other-ca"])
 def test_an_outsider_receives_nothing(mesh, certs, other_ca, who):
-    ident = None if who == "plain-tcp" else Identity(other_ca, "observer")
-    with Client(options(mesh, ident, plain=who == "plain-tcp"), mesh.namespace) as c:
+    ident = Identity(other_ca, "observer") if who == "other-ca" else None
+    opts = options(mesh, ident, plain=who == "plain-tcp")
+    if who == "tls-without-certificate":   # trusts the deployment's CA, proves nothing itself
+        opts = dataclasses.replace(opts, extra={
+            "transport/link/protocols": ["tls"],
+            "transport/link/tls": {"root_ca_certificate": f"{certs}/ca.pem"}})
+    with Client(opts, mesh.namespace) as c:
         tap = c.tap("**")
         assert not c.wait_linked(2.0)
         assert all(v is None for v in c.links().values()), c.links()
