@@ -102,13 +102,19 @@ def test_certs_command_writes_a_ca_and_one_certificate_per_identity(tmp_path):
     assert forced.returncode == 0 and (out / "mpcc.pem").read_bytes() != before
 
 
+def _copy(certs_dir: str, dest, replace: dict | None = None):
+    """A copy of a certificates folder, files named in `replace` taken from other paths."""
+    dest.mkdir()
+    for f in os.listdir(certs_dir):
+        src = (replace or {}).get(f, os.path.join(certs_dir, f))
+        (dest / f).write_bytes(open(src, "rb").read())
+        os.chmod(dest / f, 0o600)
+    return dest
+
+
 def _expired(certs_dir: str, tmp_path, identity: str = "mpcc") -> str:
     """A copy of the folder whose `identity` certificate expired yesterday (same CA)."""
-    d = tmp_path / "expired"
-    d.mkdir()
-    for f in os.listdir(certs_dir):
-        (d / f).write_bytes((open(os.path.join(certs_dir, f), "rb")).read())
-        os.chmod(d / f, 0o600)
+    d = _copy(certs_dir, tmp_path / "expired")
     past = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=3)
     certs_mod.reissue(d, (identity,), days=2, now=past)
     return str(d)
@@ -116,19 +122,16 @@ def _expired(certs_dir: str, tmp_path, identity: str = "mpcc") -> str:
 
 def _mixed(certs_dir: str, other_dir: str, tmp_path, identity: str = "mpcc") -> str:
     """The folder with `identity`'s certificate and key taken from another CA."""
-    d = tmp_path / "mixed"
-    d.mkdir()
-    for f in os.listdir(certs_dir):
-        src = other_dir if f in (f"{identity}.pem", f"{identity}.key") else certs_dir
-        (d / f).write_bytes(open(os.path.join(src, f), "rb").read())
-    return str(d)
+    return str(_copy(certs_dir, tmp_path / "mixed", {
+        f"{identity}.{ext}": os.path.join(other_dir, f"{identity}.{ext}") for ext in ("pem", "key")}))
 
 
 def test_check_identity_names_the_file_and_the_reason(certs, other_ca, tmp_path):
-    with pytest.raises(ConfigError, match=r"nowhere/mpcc.pem.*missing"):
-        os.makedirs(tmp_path / "nowhere")
-        (tmp_path / "nowhere" / "ca.pem").write_bytes(open(f"{certs}/ca.pem", "rb").read())
-        certs_mod.check_identity(tmp_path / "nowhere", "mpcc")
+    only_ca = tmp_path / "only-ca"
+    only_ca.mkdir()
+    (only_ca / "ca.pem").write_bytes(open(f"{certs}/ca.pem", "rb").read())
+    with pytest.raises(ConfigError, match=r"only-ca/mpcc.pem: certificate of mpcc missing"):
+        certs_mod.check_identity(only_ca, "mpcc")
     with pytest.raises(ConfigError, match=r"expired/mpcc.pem: expired on"):
         certs_mod.check_identity(_expired(certs, tmp_path), "mpcc")
     with pytest.raises(ConfigError, match=r"mixed/mpcc.pem: .*not signed by the CA|mixed/mpcc"
@@ -141,13 +144,8 @@ def test_check_identity_names_the_file_and_the_reason(certs, other_ca, tmp_path)
 
 def _renamed(certs_dir: str, tmp_path, as_identity: str, real: str) -> str:
     """The folder with `real`'s valid certificate and key in the place of `as_identity`'s."""
-    d = tmp_path / "renamed"
-    d.mkdir()
-    for f in os.listdir(certs_dir):
-        (d / f).write_bytes(open(os.path.join(certs_dir, f), "rb").read())
-    for ext in ("pem", "key"):
-        (d / f"{as_identity}.{ext}").write_bytes(open(f"{certs_dir}/{real}.{ext}", "rb").read())
-    return str(d)
+    return str(_copy(certs_dir, tmp_path / "renamed", {
+        f"{as_identity}.{ext}": os.path.join(certs_dir, f"{real}.{ext}") for ext in ("pem", "key")}))
 
 
 @pytest.mark.parametrize("case", ["missing", "expired", "other-ca", "other-identity"])
@@ -321,3 +319,20 @@ def test_a_tls_link_that_never_comes_up_shows_as_not_linked(certs, other_ca, tmp
         finally:
             svc.terminate()
             svc.wait(10)
+
+
+def test_secure_placements_are_the_plain_ones_over_tls():
+    from common.placement import DEPLOY_DIR, load_placement
+
+    for name in ("local", "robot", "laptop"):
+        secure = load_placement(DEPLOY_DIR / "secure" / f"{name}.yaml")
+        plain = load_placement(DEPLOY_DIR / f"{name}.yaml")
+        assert secure.is_secure() and not plain.is_secure(), name
+        assert set(secure.services) == set(plain.services), name
+        with pytest.raises(ConfigError, match="pass --certs"):
+            secure.check_certs(None)
+        with pytest.raises(ConfigError, match="not tls/"):
+            plain.check_certs("certs")
+        if name != "local":   # the split at today's addresses and ports, TLS instead of TCP
+            assert [ep.replace("tls/", "tcp/") for ep in secure.listen_endpoints()] == \
+                list(plain.listen_endpoints()), name
