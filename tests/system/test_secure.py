@@ -137,3 +137,18 @@ def test_secure_split_in_two_namespaces(tmp_path):
               f"{obs.min_clearance_m:.3f} m, {guided}/{len(plans)} plans following guidance")
     finally:
         run.close()
+
+
+def test_bench_transport_secure_measures_tls_beside_tcp(tmp_path):
+    out = tmp_path / "t.json"
+    r = subprocess.run(gmpcc_cmd("bench", "transport", "--secure", "--samples", "300", "--json",
+                                 out), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = read_json(out)
+    for label, res in doc["results"].items():
+        tls = res["tls"]
+        assert res["one_hop"]["p50_us"] > 0 and tls["one_hop"]["p50_us"] > 0, label
+        assert tls["ratio_p50"] == pytest.approx(tls["one_hop"]["p50_us"]
+                                                 / res["one_hop"]["p50_us"], rel=1e-2)
+        assert "ratio_p99" in tls
+    assert "TLS one hop p50" in r.stdout and "TCP one hop p50" in r.stdout
