@@ -212,12 +212,14 @@ class GuidanceTrajectories:
         return int(self.ids.shape[0])
 
 
-@message("mpcc.plan", version=2)   # 2: predictions_stamp_s
+@message("mpcc.plan", version=3)   # 2: predictions_stamp_s; 3: guidance_stamp_s
 class MpccPlan:
     """The MPCC's plan: states (k, nx) = [x, y, heading, v, s] and inputs (k-1, nu) = [a, omega]
     at `stamp_s + j * dt_s`. `method` is 'guidance' or 'lmpcc'; `status` the solver outcome;
     `predictions_stamp_s` the stamp of the predictions it was planned with (-1: none), so that a
-    recorder can tell which detections a command accounts for."""
+    recorder can tell which detections a command accounts for; `guidance_stamp_s` the stamp of
+    the newest guidance the MPCC held, followed or (older than its age limit) not (-1: none), so
+    that a recorder sees the guidance's age at every plan."""
 
     stamp_s: float
     dt_s: float
@@ -228,6 +230,7 @@ class MpccPlan:
     guidance_id: int = -1
     solve_ms: float = 0.0
     predictions_stamp_s: float = -1.0
+    guidance_stamp_s: float = -1.0
 
 
 @message("diag")

@@ -113,6 +113,9 @@ class Mpcc:
         if predictions is not None and math.isfinite(predictions.stamp_s):
             result.plan = dataclasses.replace(result.plan,
                                               predictions_stamp_s=float(predictions.stamp_s))
+        if self._last_guidance is not None:   # the guidance whose age chose the method
+            result.plan = dataclasses.replace(result.plan,
+                                              guidance_stamp_s=float(self._last_guidance.stamp_s))
         return result
 
     def _step(self, state, predictions, path, guidance, now_s, t0) -> MpccResult:

@@ -166,6 +166,16 @@ def test_stale_guidance_falls_back_to_lmpcc(mpcc):
     res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(1.0), ROAD, g, 1.0)  # 1 s old > 0.3 s
     assert res.method == "lmpcc"
     assert res.extra["guidance_age_s"] == pytest.approx(1.0)
+    assert res.plan.guidance_stamp_s == 0.0   # the plan names the guidance it judged too old
+
+
+def test_the_plan_names_the_guidance_it_followed(mpcc):
+    mpcc.reset()
+    res = mpcc.step(RobotState(1.0, 0.0, 0.0, 0.0, 1.0), empty_predictions(1.0), ROAD, None, 1.0)
+    assert res.plan.guidance_stamp_s == -1.0   # none yet
+    g = guidance_around(1.0)(1.05)
+    res = mpcc.step(RobotState(1.1, 0.1, 0.0, 0.0, 1.0), empty_predictions(1.1), ROAD, g, 1.1)
+    assert res.method == "guidance" and res.plan.guidance_stamp_s == 1.05
 
 
 def test_empty_guidance_keeps_the_last_selection_until_it_is_stale(mpcc):
