@@ -42,6 +42,7 @@ veth_laptop="gv${sum}l"   # in the laptop's namespace, its peer gw...l in the li
 port_robot="gw${sum}r"
 port_laptop="gw${sum}l"
 bridge=gmlink
+gso_max_segs_default=65535   # a veth's
 here=$(cd "$(dirname "$0")" && pwd)
 run_dir=${GMPCC_RUN_DIR:-/run/gmpcc}
 relay_pidfile="$run_dir/$prefix-relay.pid"
@@ -62,8 +63,14 @@ stop_relay() {
   rm -f "$relay_pidfile"
 }
 
+segments_per_frame() {   # N: the hosts' TCP puts at most N packets in one frame
+  ip -n "$robot_ns" link set "$veth_robot" gso_max_segs "$1"
+  ip -n "$laptop_ns" link set "$veth_laptop" gso_max_segs "$1"
+}
+
 unshape() {
   stop_relay
+  segments_per_frame "$gso_max_segs_default"
   in_link tc qdisc del dev "$port_robot" root 2>/dev/null || true
   in_link tc qdisc del dev "$port_laptop" root 2>/dev/null || true
   in_link ip link set "$port_robot" master "$bridge"
@@ -115,10 +122,6 @@ case "$cmd" in
     ip link set "$port_laptop" netns "$link_ns"
     ip -n "$robot_ns" addr add "$robot_ip/30" dev "$veth_robot"
     ip -n "$laptop_ns" addr add "$laptop_ip/30" dev "$veth_laptop"
-    # one IP packet per frame, as on a real link: delay and loss then strike packets one by one
-    # (a veth otherwise passes TCP's offloaded segments of up to 64 KB as one frame)
-    ip -n "$robot_ns" link set "$veth_robot" gso_max_segs 1
-    ip -n "$laptop_ns" link set "$veth_laptop" gso_max_segs 1
     ip -n "$link_ns" link add "$bridge" type bridge
     ip -n "$link_ns" link set "$port_robot" master "$bridge"
     ip -n "$link_ns" link set "$port_laptop" master "$bridge"
@@ -162,6 +165,10 @@ case "$cmd" in
     jitter_ms=$(ms "$jitter")
     case "$loss" in *%) loss_pct=${loss%\%} ;; *) echo "bad loss '$loss' (e.g. 2%)" >&2; exit 2 ;; esac
     unshape
+    # one IP packet per frame, as on a real link, so that delay and loss strike packets one by
+    # one (a veth passes TCP's offloaded segments of up to 64 KB as one frame). Connections
+    # opened before the shape keep their larger frames until they reconnect
+    segments_per_frame 1
     # netem on both ports delays each direction; without it (no sch_netem in the kernel), the
     # relay does the same in user space
     netem=(netem delay "$delay" "$jitter" loss "$loss")

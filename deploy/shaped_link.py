@@ -43,6 +43,9 @@ PACKET_IGNORE_OUTGOING = 23   # do not read back the frames this relay sends
 PACKET_OUTGOING = 4
 FRAME_BYTES_MAX = 65536 + 64  # a segmentation-offload frame and its virtio_net_hdr
 SOCKET_BUFFER_BYTES = 4 << 20
+# a real-time priority above every service's, which the link should not wait for: a frame is due
+# at its delay, not when a loaded machine next runs this process (it sleeps in select between)
+RT_PRIORITY = 10
 
 
 class Stop(Exception):
@@ -51,6 +54,15 @@ class Stop(Exception):
 
 def _stop(*_):
     raise Stop
+
+
+def realtime() -> bool:
+    """SCHED_FIFO for this process, if allowed; whether it got it."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        return True
+    except (AttributeError, OSError):
+        return False
 
 
 def open_port(ifname: str) -> socket.socket:
@@ -83,7 +95,8 @@ class Relay:
         self.socks = (open_port(port_a), open_port(port_b))
         self.queue: list[tuple[float, int, int, bytes]] = []   # (due, order, out index, frame)
         self.order = 0
-        self.counts = {name: {"in": 0, "dropped": 0, "out": 0, "send_errors": 0}
+        # per ingress port; `late_ms_max`: how far behind its due time a frame left at worst
+        self.counts = {name: {"in": 0, "dropped": 0, "out": 0, "send_errors": 0, "late_ms_max": 0.0}
                        for name in self.names}
 
     def _receive(self, i: int, now_s: float) -> None:
@@ -107,11 +120,12 @@ class Relay:
 
     def _send_due(self, now_s: float) -> None:
         while self.queue and self.queue[0][0] <= now_s:
-            _, _, out, frame = heapq.heappop(self.queue)
+            due_s, _, out, frame = heapq.heappop(self.queue)
             counts = self.counts[self.names[1 - out]]
             try:
                 self.socks[out].send(frame)
                 counts["out"] += 1
+                counts["late_ms_max"] = max(counts["late_ms_max"], (now_s - due_s) * 1e3)
             except OSError:   # interface down or its queue full: the frame is lost, as on a link
                 counts["send_errors"] += 1
 
@@ -142,8 +156,9 @@ def relay_main(args) -> int:
         signal.signal(sig, _stop)
     relay = Relay(args.ports[0], args.ports[1], args.delay_ms, args.jitter_ms, args.loss_pct,
                   args.seed)
+    rt = "real-time" if realtime() else "normal priority"
     print(f"relay {relay.names[0]} <-> {relay.names[1]}: {args.delay_ms} ms +- {args.jitter_ms} ms, "
-          f"{args.loss_pct} % loss, pid {os.getpid()}", file=sys.stderr, flush=True)
+          f"{args.loss_pct} % loss, pid {os.getpid()}, {rt}", file=sys.stderr, flush=True)
     try:
         if args.pidfile:
             _write_pidfile(args.pidfile)
@@ -187,41 +202,59 @@ def _quantiles(values: list[float]) -> dict:
             "mean": statistics.fmean(values)}
 
 
+WARM_UP_TRIES = 5
+WARM_UP_SEQ = 0xF000   # above any measured echo's sequence number
+
+
+def _echoes(s: socket.socket, host: str, ident: int, seqs: range, interval_s: float,
+            wait_s: float) -> tuple[int, dict[int, float]]:
+    """Send one echo per `seqs` interval_s apart, then wait_s for late replies (or until all
+    are back); how many went out, and the round trip of each answered one [s]."""
+    sent: dict[int, float] = {}
+    rtt_s: dict[int, float] = {}
+    start = time.monotonic()
+    end = start + (len(seqs) - 1) * interval_s + wait_s
+    todo = iter(enumerate(seqs))
+    pending = next(todo, None)
+    while True:
+        now = time.monotonic()
+        if pending is not None and now >= start + pending[0] * interval_s:
+            s.sendto(_echo_request(ident, pending[1]), (host, 0))
+            sent[pending[1]] = time.monotonic()
+            pending = next(todo, None)
+            continue
+        if now >= end or (pending is None and len(rtt_s) == len(seqs)):
+            return len(sent), rtt_s
+        next_s = start + pending[0] * interval_s if pending is not None else end
+        readable, _, _ = select.select([s], [], [], max(0.0, next_s - now))
+        if not readable:
+            continue
+        packet = s.recv(2048)
+        now = time.monotonic()
+        ihl = (packet[0] & 0x0F) * 4
+        kind, _, _, rid, rseq = struct.unpack("!BBHHH", packet[ihl:ihl + 8])
+        if kind == ICMP_ECHO_REPLY and rid == ident and rseq in sent and rseq not in rtt_s:
+            rtt_s[rseq] = now - sent[rseq]
+
+
 def ping(host: str, count: int, interval_s: float, wait_s: float) -> dict:
     """Round trip times of `count` ICMP echoes to `host` (a raw socket: root)."""
     ident = os.getpid() & 0xFFFF
-    sent: dict[int, float] = {}
-    rtt_s: dict[int, float] = {}
     with socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_ICMP) as s:
         s.setblocking(False)
-        start = time.monotonic()
-        seq = 0
-        while True:
-            now = time.monotonic()
-            if seq < count and now >= start + seq * interval_s:
-                s.sendto(_echo_request(ident, seq), (host, 0))
-                sent[seq] = time.monotonic()
-                seq += 1
-                continue
-            end = start + (count - 1) * interval_s + wait_s
-            if now >= end or (seq == count and len(rtt_s) == count):
+        # an answered echo first: the neighbour's address is resolved across the link too (ARP),
+        # and echoes sent meanwhile would wait for it and count its round trip as their own
+        for k in range(WARM_UP_TRIES):
+            if _echoes(s, host, ident, range(WARM_UP_SEQ + k, WARM_UP_SEQ + k + 1), 0.0, wait_s)[1]:
                 break
-            next_s = start + seq * interval_s if seq < count else end
-            readable, _, _ = select.select([s], [], [], max(0.0, next_s - now))
-            if not readable:
-                continue
-            packet = s.recv(2048)
-            now = time.monotonic()
-            ihl = (packet[0] & 0x0F) * 4
-            kind, _, _, rid, rseq = struct.unpack("!BBHHH", packet[ihl:ihl + 8])
-            if kind == ICMP_ECHO_REPLY and rid == ident and rseq in sent and rseq not in rtt_s:
-                rtt_s[rseq] = now - sent[rseq]
+        sent, rtt_s = _echoes(s, host, ident, range(count), interval_s, wait_s)
     rtts_ms = [v * 1e3 for v in rtt_s.values()]
-    return {"host": host, "sent": len(sent), "received": len(rtts_ms),
-            "loss": 1.0 - len(rtts_ms) / len(sent) if sent else 0.0, "rtt_ms": _quantiles(rtts_ms)}
+    return {"host": host, "sent": sent, "received": len(rtts_ms),
+            "loss": 1.0 - len(rtts_ms) / sent if sent else 0.0, "rtt_ms": _quantiles(rtts_ms)}
 
 
 def ping_main(args) -> int:
+    realtime()   # its stamps, like the relay's deadlines, should not wait for a loaded machine
     print(json.dumps(ping(args.host, args.count, args.interval_ms / 1e3, args.wait_s)))
     return 0
 
