@@ -20,8 +20,8 @@ would), because the test process itself sits in the host's namespace and cannot 
   {"k": "state", "t", "x", "y", "h", "v", "w", "wd"}  robot/state (h heading, w omega,
                                      wd watchdog braking)
   {"k": "cmd", "t", "v", "a", "st", "seq"}   robot/cmd
-  {"k": "plan", "t", "m", "st", "vend", "gid"}  mpcc/plan (m: method; vend: planned speed at
-                                     the horizon's end)
+  {"k": "plan", "t", "m", "st", "vend", "gid", "gs"}  mpcc/plan (m: method; vend: planned
+                                     speed at the horizon's end; gs: stamp of the guidance held)
   {"k": "guid", "t", "n", "sel"}     guidance/trajectories (count, selected index)
   {"k": "pred", "t", "n"}            peds/predictions (count)
   {"k": "diag", "svc", "t", "pid", "extra", "inputs"}  diag/<svc>
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
             for msg in inboxes["plan"].take():
                 vend = float(msg.states[-1, 3]) if msg.states.shape[0] and msg.states.shape[1] > 3 else None
                 _record(out, "plan", now, t=msg.stamp_s, m=msg.method, st=msg.status,
-                        vend=vend, gid=msg.guidance_id)
+                        vend=vend, gid=msg.guidance_id, gs=msg.guidance_stamp_s)
                 seen.add("plan")
             for msg in inboxes["guid"].take():
                 _record(out, "guid", now, t=msg.stamp_s, n=msg.count, sel=msg.selected)

@@ -1,15 +1,16 @@
 """Two hosts on one machine for the system tests: the robot/laptop split in two network
 namespaces, its service processes, the mission process and the record of a run.
 
-`SplitRun` creates a fresh namespace pair `gm<hex>-robot` / `gm<hex>-laptop` (deploy/netns.sh,
-a unique prefix per run, so tests and helpers running at the same time never share addresses or
-ports), starts the services of deploy/robot.yaml in the robot's namespace and those of
+`SplitRun` creates fresh namespaces `gm<hex>-robot` / `gm<hex>-laptop` and the `gm<hex>-link`
+between them (deploy/netns.sh, a unique prefix per run, so tests and helpers running at the same
+time never share addresses or ports), optionally shapes the link (`LinkShape`: delay, jitter and
+loss, `netns.sh shape`) and measures it with a ping (deploy/shaped_link.py), starts the services of deploy/robot.yaml in the robot's namespace and those of
 deploy/laptop.yaml in the laptop's, each as `gmpcc service NAME --placement FILE` in a fresh
 interpreter under `ip netns exec` (which execs: the PID we hold is the service's), and the
 mission process (tests/system/netns_mission.py: the world and the recorder, on the robot's side,
 since this process cannot reach into the namespaces). `close()` stops every process by its PID
 (SIGCONT first, so a frozen one can handle SIGTERM; SIGKILL if it does not exit) and deletes the
-namespaces; tests call it in a finalizer.
+namespaces (netns.sh stops a shaping relay by its PID first); tests call it in a finalizer.
 
 From `orchestration` (what `gmpcc demo` runs on): `ServiceGroup` (processes by PID),
 `ServiceSpec` (here started from the placement files, `PlacedService`), `bridge_options` (the
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -29,6 +31,8 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from common.config import WorldConfig
 from common.messages import RobotState
@@ -40,9 +44,11 @@ from sim.scenarios import load_scenario
 
 ROOT = DEPLOY_DIR.parent
 NETNS_SH = DEPLOY_DIR / "netns.sh"
+SHAPED_LINK = DEPLOY_DIR / "shaped_link.py"
 ROBOT_PLACEMENT = DEPLOY_DIR / "robot.yaml"
 LAPTOP_PLACEMENT = DEPLOY_DIR / "laptop.yaml"
 MISSION_LISTEN = "tcp/10.213.0.1:7459"   # the mission process, on the robot's side
+LAPTOP_IP = "10.213.0.2"                 # deploy/netns.sh's default, as in deploy/laptop.yaml
 
 
 def have_netns() -> bool:
@@ -55,18 +61,36 @@ def have_netns() -> bool:
         return False
 
 
+@dataclass(frozen=True)
+class LinkShape:
+    """Each direction of the robot-laptop link: every packet waits delay_ms +- jitter_ms
+    (uniform) and is lost with probability loss_pct % (`deploy/netns.sh shape`)."""
+
+    delay_ms: float
+    jitter_ms: float
+    loss_pct: float
+
+    def args(self) -> list[str]:
+        return [f"{self.delay_ms:g}ms", f"{self.jitter_ms:g}ms", f"{self.loss_pct:g}%"]
+
+    def __str__(self) -> str:
+        return f"{self.delay_ms:g} +- {self.jitter_ms:g} ms, {self.loss_pct:g} % loss"
+
+
 class NetnsPair:
-    """The two namespaces of deploy/netns.sh under one prefix."""
+    """The namespaces of deploy/netns.sh under one prefix: robot, laptop and the link between."""
 
     def __init__(self, prefix: str):
         self.prefix = prefix
         self.is_up = False
+        self.relay_pid: int | None = None   # the user-space link of `shape`, if it runs one
 
-    def _sh(self, *args: str) -> None:
+    def _sh(self, *args: str) -> str:
         r = subprocess.run(["bash", str(NETNS_SH), *args, self.prefix], capture_output=True,
-                           text=True, timeout=30)
+                           text=True, timeout=30, env={**os.environ, "GMPCC_PYTHON": sys.executable})
         if r.returncode != 0:
             raise RuntimeError(f"netns.sh {' '.join(args)} {self.prefix}: {r.stderr.strip()}")
+        return r.stdout
 
     def up(self) -> None:
         self.is_up = True   # before: a half-made pair is still torn down by down()
@@ -76,6 +100,28 @@ class NetnsPair:
         if self.is_up:
             self._sh("down")
             self.is_up = False
+        if self.relay_pid is not None:
+            # netns.sh stopped it by its PID; were it still there, it would be ours to end
+            if _is_relay(self.relay_pid):
+                os.kill(self.relay_pid, signal.SIGKILL)
+            self.relay_pid = None
+
+    def shape(self, link: LinkShape) -> str:
+        """Delay, jitter and loss on the link; returns how: "netem" or "relay" (user space)."""
+        out = self._sh("shape", *link.args())
+        match = re.search(r"\(relay, pid (\d+)\)", out)
+        self.relay_pid = int(match.group(1)) if match else None
+        return "relay" if match else "netem"
+
+    def ping(self, count: int = 400, interval_ms: float = 5.0, wait_s: float = 1.0) -> dict:
+        """Round trips from the robot to the laptop (ICMP, deploy/shaped_link.py ping)."""
+        argv = [sys.executable, str(SHAPED_LINK), "ping", LAPTOP_IP, "--count", str(count),
+                "--interval-ms", str(interval_ms), "--wait-s", str(wait_s)]
+        r = subprocess.run(self.argv("robot", argv), capture_output=True, text=True,
+                           timeout=60 + count * interval_ms / 1e3)
+        if r.returncode != 0:
+            raise RuntimeError(f"ping over {self.prefix}: {r.stderr.strip()}")
+        return json.loads(r.stdout)
 
     def cut(self) -> float:
         """Take the veth link down; returns the wall time it was down."""
@@ -90,6 +136,14 @@ class NetnsPair:
 
     def argv(self, side: str, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", f"{self.prefix}-{side}", *argv]
+
+
+def _is_relay(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return SHAPED_LINK.name.encode() in f.read()
+    except OSError:
+        return False
 
 
 class RunLog:
@@ -158,10 +212,12 @@ class SplitRun:
 
     `options` are per-service `--set` overrides on top of the placement's; the robot bridge also
     gets `orchestra.bridge_options(scenario)` (held at rest until the mission's path at t0).
+    `link` shapes the robot-laptop link before anything starts; `link_method` and `link_ping`
+    then say how it was shaped and what a ping measured on it.
     """
 
     def __init__(self, log_dir: Path, scenario: str = "headon-2", seed: int = 0,
-                 options: dict[str, dict] | None = None):
+                 options: dict[str, dict] | None = None, link: LinkShape | None = None):
         self.log_dir = Path(log_dir)
         self.scenario_name = scenario
         self.scenario = load_scenario(scenario)
@@ -170,6 +226,9 @@ class SplitRun:
         self.world = WorldConfig()
         tag = uuid.uuid4().hex[:8]
         self.net = NetnsPair(f"gm{tag}")
+        self.link = link
+        self.link_method: str | None = None
+        self.link_ping: dict | None = None
         self.ns = f"t{tag}"                       # key namespace, unique as well
         opts = options or {}
         self.robot = load_placement(ROBOT_PLACEMENT)
@@ -210,8 +269,12 @@ class SplitRun:
         return argv
 
     def start(self, up_timeout_s: float = 60.0) -> float:
-        """Namespaces, the four services and the mission; returns t0 (the mission start)."""
+        """Namespaces (the link shaped and measured), the four services and the mission;
+        returns t0 (the mission start)."""
         self.net.up()
+        if self.link is not None:
+            self.link_method = self.net.shape(self.link)
+            self.link_ping = self.net.ping()
         self.group.start()
         with open(self.log.path, "w") as out, open(self.log_dir / "mission.log", "w") as err:
             self.mission = subprocess.Popen(self.net.argv("robot", self._mission_argv()),
@@ -315,6 +378,31 @@ class SplitRun:
             if r[key] > after_s and pred(r):
                 return r
         return None
+
+    def guidance_view(self) -> dict:
+        """What the MPCC saw of the guidance from t0 to the end of the run (the last state judged):
+        the guidance's age at each plan (the plan's stamp minus that of the newest guidance the
+        MPCC held, `guidance_stamp_s`), and its fallbacks to LMPCC: each from its first LMPCC plan
+        to the next plan that follows guidance (or to the last plan)."""
+        obs = self.observer()
+        end_s = self.log.t0 + (obs.last_time_s or 0.0)
+        plans = [p for p in self.log.after("plan", self.log.t0) if p["t"] <= end_s]
+        ages_s = np.array([p["t"] - p["gs"] for p in plans if p.get("gs", -1.0) >= 0.0])
+        fallbacks_s, start = [], None
+        for p in plans:
+            if p["m"] != "guidance" and start is None:
+                start = p["t"]
+            elif p["m"] == "guidance" and start is not None:
+                fallbacks_s.append(p["t"] - start)
+                start = None
+        if start is not None:
+            fallbacks_s.append(plans[-1]["t"] - start)
+        pct = (lambda q: float(np.percentile(ages_s, q))) if ages_s.size else (lambda q: float("nan"))
+        return {"plans": len(plans), "guided": sum(p["m"] == "guidance" for p in plans),
+                "age_p50_s": pct(50), "age_p95_s": pct(95), "age_max_s": pct(100),
+                "fallbacks": len(fallbacks_s), "fallback_total_s": float(sum(fallbacks_s)),
+                "fallback_max_s": max(fallbacks_s, default=0.0),
+                "fallback_s": [round(f, 3) for f in fallbacks_s]}
 
     def summary(self) -> str:
         """A short account of the run for assertion messages and -s output."""

@@ -62,5 +62,8 @@ def test_headon_two_hosts_completes_without_collision(split_run):
     # empty road claimed while nothing was known)
     assert all(p["t"] >= t0 for p in run.log["pred"])
     assert guided >= 0.8 * len(plans), run.summary()
+    view = run.guidance_view()   # the reference for tests/system/test_shaped_link.py
     print(f"\ntwo hosts: {obs.outcome} in {obs.duration_s:.2f} s, min clearance "
-          f"{obs.min_clearance_m:.3f} m, {guided}/{len(plans)} plans following guidance")
+          f"{obs.min_clearance_m:.3f} m, {guided}/{len(plans)} plans following guidance; "
+          f"guidance age p50 {view['age_p50_s']:.3f} s, p95 {view['age_p95_s']:.3f} s, "
+          f"{view['fallbacks']} fallbacks to LMPCC ({view['fallback_total_s']:.2f} s)")
