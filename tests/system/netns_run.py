@@ -113,6 +113,10 @@ class NetnsPair:
         self.relay_pid = int(match.group(1)) if match else None
         return "relay" if match else "netem"
 
+    def shape_off(self) -> None:
+        self._sh("shape", "off")
+        self.relay_pid = None
+
     def ping(self, count: int = 400, interval_ms: float = 5.0, wait_s: float = 1.0) -> dict:
         """Round trips from the robot to the laptop (ICMP, deploy/shaped_link.py ping)."""
         argv = [sys.executable, str(SHAPED_LINK), "ping", LAPTOP_IP, "--count", str(count),

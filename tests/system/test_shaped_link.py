@@ -16,10 +16,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import uuid
 
 import pytest
 
-from tests.system.netns_run import LinkShape, SplitRun, have_netns
+from tests.system.netns_run import LinkShape, NetnsPair, SplitRun, have_netns
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="needs root and ip netns")
 
@@ -45,6 +46,7 @@ SPREAD_RANGE = (0.6, 1.6)
 # a round trip is lost if either way is; the ping's 400 echoes leave few losses in the 2 % case,
 # so the bounds are wide (below a quarter of the expected loss has a chance of about 1e-4)
 LOSS_RANGE = (0.25, 2.5)
+PLAIN_RTT_MAX_MS = 5.0  # a bridge between namespaces: far below any shaped delay
 
 
 def _report(**figures) -> None:
@@ -107,3 +109,20 @@ def test_split_over_a_shaped_link_completes_with_guidance(split_run, scenario, l
     assert view["guided"] >= guided_min * view["plans"], (view, run.summary())
     # the guidance itself crossed the shaped link: mostly older than its shortest delay
     assert view["age_p50_s"] * 1e3 >= link.delay_ms - link.jitter_ms, view
+
+
+def test_shape_off_gives_the_plain_link_back(tmp_path):
+    net = NetnsPair(f"gm{uuid.uuid4().hex[:8]}")
+    try:
+        net.up()
+        link = LinkShape(40.0, 20.0, 0.0)
+        net.shape(link)
+        relay_pid = net.relay_pid
+        assert net.ping(count=50)["rtt_ms"]["min"] >= 2.0 * (link.delay_ms - link.jitter_ms) - RTT_FLOOR_SLACK_MS
+        net.shape_off()
+        if relay_pid is not None:   # the relay stopped by its PID
+            assert not os.path.exists(f"/proc/{relay_pid}")
+        plain = net.ping(count=50)
+        assert plain["loss"] == 0.0 and plain["rtt_ms"]["p50"] < PLAIN_RTT_MAX_MS, plain
+    finally:
+        net.down()
