@@ -142,6 +142,18 @@ class NetnsPair:
         return ["ip", "netns", "exec", f"{self.prefix}-{side}", *argv]
 
 
+def report(tag: str, **figures) -> None:
+    """Print one `TAG {json}` line (pytest -s) and append the JSON to $GMPCC_FAULTS_REPORT if
+    set: the figures of docs/faults.md, floats to the millisecond and millimetre."""
+    rounded = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in figures.items()}
+    line = json.dumps(rounded)
+    print(f"\n{tag} {line}")
+    path = os.environ.get("GMPCC_FAULTS_REPORT")
+    if path:
+        with open(path, "a") as f:
+            f.write(line + "\n")
+
+
 def _is_relay(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:

@@ -13,8 +13,6 @@ the mission's receive times of liveliness changes.
 """
 from __future__ import annotations
 
-import json
-import os
 import signal
 import time
 
@@ -23,7 +21,7 @@ import pytest
 from common.config import WorldConfig
 from services.mpcc.config import load_config as load_mpcc_config
 from services.robot_bridge.config import load_config as load_bridge_config
-from tests.system.netns_run import SplitRun, have_netns
+from tests.system.netns_run import SplitRun, have_netns, report
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="needs root and ip netns")
 
@@ -40,14 +38,7 @@ SLACK_S = 0.1            # scheduling slack of a loaded machine on top of a desi
 
 
 def _report(fault: str, **figures) -> None:
-    """Print one FAULT line (pytest -s) and append it to $GMPCC_FAULTS_REPORT if set."""
-    rounded = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in figures.items()}
-    line = json.dumps({"fault": fault, **rounded})
-    print(f"\nFAULT {line}")
-    path = os.environ.get("GMPCC_FAULTS_REPORT")
-    if path:
-        with open(path, "a") as f:
-            f.write(line + "\n")
+    report("FAULT", fault=fault, **figures)
 
 
 @pytest.fixture

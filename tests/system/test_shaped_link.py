@@ -20,7 +20,7 @@ import uuid
 
 import pytest
 
-from tests.system.netns_run import LinkShape, NetnsPair, SplitRun, have_netns
+from tests.system.netns_run import LinkShape, NetnsPair, SplitRun, have_netns, report
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="needs root and ip netns")
 
@@ -47,17 +47,6 @@ SPREAD_RANGE = (0.6, 1.6)
 # so the bounds are wide (below a quarter of the expected loss has a chance of about 1e-4)
 LOSS_RANGE = (0.25, 2.5)
 PLAIN_RTT_MAX_MS = 5.0  # a bridge between namespaces: far below any shaped delay
-
-
-def _report(**figures) -> None:
-    """Print one LINK line (pytest -s) and append it to $GMPCC_FAULTS_REPORT if set."""
-    rounded = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in figures.items()}
-    line = json.dumps(rounded)
-    print(f"\nLINK {line}")
-    path = os.environ.get("GMPCC_FAULTS_REPORT")
-    if path:
-        with open(path, "a") as f:
-            f.write(line + "\n")
 
 
 def check_link(ping: dict, link: LinkShape) -> None:
@@ -99,7 +88,7 @@ def test_split_over_a_shaped_link_completes_with_guidance(split_run, scenario, l
     obs = run.observer()
     view = run.guidance_view()
     rtt = run.link_ping["rtt_ms"]
-    _report(scenario=scenario, seed=RUNS[scenario], link=str(link), shaped_by=run.link_method,
+    report("LINK", scenario=scenario, seed=RUNS[scenario], link=str(link), shaped_by=run.link_method,
             rtt_p5_ms=rtt["p5"], rtt_p50_ms=rtt["p50"], rtt_p95_ms=rtt["p95"],
             ping_loss=run.link_ping["loss"], outcome=obs.outcome, duration_s=obs.duration_s,
             min_clearance_m=float(obs.min_clearance_m), **view)
