@@ -27,7 +27,7 @@ pytestmark = pytest.mark.skipif(not have_netns(), reason="needs root and ip netn
 # each link, and the share of plans that must follow guidance over it: as on the clean split
 # (tests/system/test_two_hosts.py) at 40 ms; at 100 ms a lost packet of a guidance message often
 # holds it back, in TCP's retransmission, past the MPCC's age limit, and the MPCC drives LMPCC
-# until the next one arrives (docs/faults.md), so only most of the plans
+# until the next one arrives (docs/faults.md), so only half of the plans
 LINKS = {"40ms-2pct": (LinkShape(40.0, 20.0, 2.0), 0.8),
          "100ms-5pct": (LinkShape(100.0, 50.0, 5.0), 0.5)}
 # headon-2 run 1 as tests/system/test_two_hosts.py; random-8 run 1 as the demo's (docs/demo.md)
@@ -35,7 +35,7 @@ RUNS = {"headon-2": 1, "random-8": 1}
 UP_TIMEOUT_S = 60.0     # four fresh interpreters on a loaded 2-core machine, handshakes delayed
 RUN_TIMEOUT_S = 60.0
 # a round trip waits both ways: its median is two delays, and none is shorter than two of the
-# least delays. A loaded machine only adds time, hence the wider bounds above; a direction left
+# least delays. A loaded machine only adds time, hence the wider upper bounds; a direction left
 # unshaped halves the median
 RTT_FLOOR_SLACK_MS = 1.0
 RTT_P50_RANGE = (0.9, 1.25)
