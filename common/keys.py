@@ -14,6 +14,8 @@ ROBOT_CMD = "robot/cmd"
 PATH_REFERENCE = "path/reference"
 GUIDANCE_TRAJECTORIES = "guidance/trajectories"
 MPCC_PLAN = "mpcc/plan"
+MISSION_GOAL = "mission/goal"
+MISSION_STATUS = "mission/status"
 DIAG_PREFIX = "diag"      # diag/<service>
 ALIVE_PREFIX = "alive"    # alive/<service> liveliness tokens
 
@@ -26,6 +28,8 @@ KEY_TYPES: dict[str, type] = {
     PATH_REFERENCE: m.ReferencePath,
     GUIDANCE_TRAJECTORIES: m.GuidanceTrajectories,
     MPCC_PLAN: m.MpccPlan,
+    MISSION_GOAL: m.Mission,
+    MISSION_STATUS: m.MissionStatus,
 }
 
 

@@ -188,6 +188,56 @@ class ReferencePath:
     waypoints_m: np.ndarray = array_field("f8", ("w", 2))
 
 
+MISSION_KINDS = ("path", "goal", "cancel")
+MISSION_ENDS = ("stop", "pass")
+# a mission's states on mission/status; `refused` answers one request and changes nothing
+MISSION_STATES = ("idle", "active", "succeeded", "aborted", "cancelled", "refused")
+
+
+@message("mission.goal")
+class Mission:
+    """A request to the robot bridge on mission/goal: start a mission or cancel the current one.
+
+    `kind` 'path': follow `waypoints_m` (w, 2); 'goal': go to `goal_m` (2,) along the straight
+    segment from where the robot is when the bridge accepts it; 'cancel': brake to rest and hold
+    (the other fields are ignored). A new mission replaces the current one; a request with the id
+    of one already seen is answered again and changes nothing. `road_width_m` [m], `v_ref_mps`
+    (preferred speed) [m/s] and `time_limit_s` [s] of 0 take the bridge's defaults. `end`
+    'stop': come to rest within the bridge's tolerance of the path's end point (`gmpcc go`);
+    'pass': drive on at speed and succeed once past the end (the benchmark's protocol).
+    """
+
+    stamp_s: float
+    id: str
+    kind: str
+    waypoints_m: np.ndarray = array_field("f8", ("w", 2), default=lambda: np.zeros((0, 2)))
+    goal_m: np.ndarray = array_field("f8", (2,), default=lambda: np.zeros(2))
+    road_width_m: float = 0.0
+    v_ref_mps: float = 0.0
+    time_limit_s: float = 0.0
+    end: str = "stop"
+
+
+@message("mission.status")
+class MissionStatus:
+    """The robot bridge's mission `id` ('' before the first) in `state` (MISSION_STATES), on
+    mission/status at every change and every status period (1 s by default).
+
+    `reason` says why a mission was aborted, cancelled or refused; `progress_m` is the arc length
+    [m] reached along its path and `remaining_m` what is left to its end. `request_id` is the id
+    of the request this message answers ('' for the periodic status): a `refused` status answers a
+    bad request and leaves the current mission as it was.
+    """
+
+    stamp_s: float
+    id: str
+    state: str
+    reason: str = ""
+    progress_m: float = 0.0
+    remaining_m: float = 0.0
+    request_id: str = ""
+
+
 @message("guidance.trajectories", version=2)   # 2: predictions_stamp_s
 class GuidanceTrajectories:
     """Every candidate guidance trajectory of one guidance iteration.
