@@ -205,7 +205,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
                                  PedestrianPredictions, RobotState, ServiceDiagnostics,
                                  VelocityCommand)
     from orchestration.diagnostics import DiagCollector
-    from orchestration.mission import reference_path_msg, wait_ready
+    from orchestration.mission import wait_ready
 
     diag = DiagCollector()
     watch = link.liveliness()
@@ -216,7 +216,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     plan_tap = link.tap(keys.MPCC_PLAN)
     guid_tap = link.tap(keys.GUIDANCE_TRAJECTORIES) if with_guidance else None
     publish_det = link.publisher(keys.PEDS_DETECTIONS)
-    publish_path = link.publisher(keys.PATH_REFERENCE)
+    publish_mission = link.publisher(keys.MISSION_GOAL)
     ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, watch=watch,
                          diag_inbox=diag_inbox, stop_event=stop_event)
 
@@ -227,6 +227,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     mpcc_period_s = 1.0 / (group.specs["mpcc"].rate_hz or 20.0)
     det_period_s = 0.05
     t0 = time.time()
+    mission = scenario.mission(world.v_ref_mps, t0, f"latency-{t0:.3f}")
     next_det, next_path = t0, t0
     next_marker = t0 + warmup_s
     markers = 0
@@ -249,7 +250,7 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             publish_det(PedestrianDetections(stamp_s=now, ids=det_ids, positions_m=det_xy))
             next_det += det_period_s * max(1, math.floor((now - next_det) / det_period_s) + 1)
         if now >= next_path:
-            publish_path(reference_path_msg(scenario, world, now))
+            publish_mission(mission)   # repeated: the bridge answers and changes nothing
             next_path += 1.0
         # arrivals, in stream order: predictions before guidance before commands (a later
         # stage's message is only matched against an earlier stage's arrival time)

@@ -149,7 +149,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
     out_configs.update(configs if isinstance(configs, dict) else _pairs(list(configs), "--config"))
     out_factories.update(factories if isinstance(factories, dict)
                          else _pairs(list(factories), "--factory"))
-    options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
+    options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario)}
     extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
     for service, kv in extra.items():
         options.setdefault(service, {}).update(kv)

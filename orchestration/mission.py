@@ -3,14 +3,13 @@ every service is alive and linked, then `run_mission(...)` starts the mission at
 and reference path published from this process) and observes it until success or the time limit.
 
 Time base of a mission: t0 is the wall time (`time.time()`, the clock every service stamps with
-on this host) at which the first detections and the reference path are published. Pedestrians
-are at `PedestrianSet.positions(t - t0)`; a robot state stamped t is judged against them at
-t - t0. Before t0 the robot bridge publishes no path itself (`publish_path=False`) and holds
-the robot at rest, ignoring commands, until the mission's path arrives; then it accepts only
-commands stamped at or after the path's stamp t0 (`hold_until_path=True`; the MPCC plans with a
-default road when it has no path, so the bridge, not the planner, gates the start). The robot
-cannot drive before the pedestrians walk: the run starts like the lockstep simulation's, at
-t = 0.
+on this host) at which the first detections and the mission (`Scenario.mission`: the reference
+path, end 'pass') are published. Pedestrians are at `PedestrianSet.positions(t - t0)`; a robot
+state stamped t is judged against them at t - t0. Before the mission the robot bridge holds the
+robot at rest whatever is commanded, and publishes no path; then it accepts only commands
+stamped at or after it took the mission (the bridge, not the planner, gates the start). The
+robot cannot drive before the pedestrians walk: the run starts like the lockstep simulation's,
+at t = 0.
 
     specs, me = loopback_plan(SERVICE_ORDER, rates_hz={"guidance": 10}, options=...)
     group = ServiceGroup(specs, namespace, log_dir)
@@ -30,15 +29,14 @@ import numpy as np
 
 from common import keys
 from common.config import WorldConfig
-from common.messages import (MpccPlan, PedestrianDetections, ReferencePath, RobotState,
-                             ServiceDiagnostics)
+from common.messages import MpccPlan, PedestrianDetections, RobotState, ServiceDiagnostics
 from common.runtime.client import Client
 from common.runtime.tap import LivelinessWatch
 from orchestration.diagnostics import DiagCollector
 from orchestration.processes import OrchestraError, ServiceGroup
 from sim.judge import RunObserver
 from sim.metrics import TIMEOUT, RunRecord
-from sim.scenarios import Scenario
+from sim.scenarios import BENCHMARK_BRIDGE_OPTIONS, Scenario
 
 SERVICE_ORDER = ("robot_bridge", "predictor", "guidance", "mpcc")
 # the services each method needs (the LMPCC baseline has no guidance planner, as in lockstep)
@@ -56,23 +54,14 @@ TIMED_COMPONENTS = ("predictor", "guidance", "mpcc")
 READY_INPUTS = {"guidance": ("state",), "mpcc": ("state",)}
 INTERRUPTED = "interrupted"   # outcome of a mission stopped from outside before its end
 
-def reference_path_msg(scenario: Scenario, world: WorldConfig, stamp_s: float) -> ReferencePath:
-    return ReferencePath(stamp_s=float(stamp_s), road_width_m=float(scenario.road_width_m),
-                         v_ref_mps=float(world.v_ref_mps),
-                         waypoints_m=np.asarray(scenario.waypoints_m, dtype=float))
 
-
-def bridge_options(scenario: Scenario, world: WorldConfig | None = None) -> dict:
+def bridge_options(scenario: Scenario) -> dict:
     """Robot bridge overrides of a mission: the robot at the scenario's start pose, at rest (as
-    in the lockstep simulation); no path of its own (the mission publishes it at t0) and held at
-    rest until that path arrives, whatever a planner commands before."""
-    world = world or WorldConfig()
+    in the lockstep simulation), and the benchmark's protocol (no abort before the time limit).
+    Like every bridge it holds the robot at rest until the mission arrives at t0."""
     x_m, y_m, heading_rad = scenario.start_pose()
-    return {"publish_path": False, "hold_until_path": True,
-            "reference_path": [[float(x), float(y)] for x, y in scenario.waypoints_m],
-            "road_width_m": float(scenario.road_width_m), "v_ref_mps": float(world.v_ref_mps),
-            "start_x_m": x_m, "start_y_m": y_m, "start_heading_rad": heading_rad,
-            "start_v_mps": 0.0}
+    return {**BENCHMARK_BRIDGE_OPTIONS, "start_x_m": x_m, "start_y_m": y_m,
+            "start_heading_rad": heading_rad, "start_v_mps": 0.0}
 
 
 def wait_ready(group: ServiceGroup, link: Client, diag: DiagCollector, *, timeout_s: float = 90.0,
@@ -151,8 +140,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
 
     At t0 and then every 1 / detection_rate_hz (a drift-free schedule, missed slots skipped) the
     scenario run `seed`'s pedestrians are detected (`PedestrianSet.detect(t - t0)`, noise per
-    the scenario) and published on peds/detections, stamped t; the reference path at t0 and
-    every `path_period_s`. Robot states are judged by a `RunObserver` as they arrive. The
+    the scenario) and published on peds/detections, stamped t; the mission at t0 and again
+    every `path_period_s` (the same id: the bridge answers a repeat and changes nothing). Robot states are judged by a `RunObserver` as they arrive. The
     mission ends at success, at a state past the time limit, `grace_s` after the time limit in
     wall time (no states: judged a timeout), or when `stop_event` is set. `on_step(t - t0)` is
     called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0
@@ -168,7 +157,7 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     states_inbox = link.subscribe(keys.ROBOT_STATE, RobotState)
     plans_inbox = link.subscribe(keys.MPCC_PLAN, MpccPlan) if plan_every > 0 else None
     publish_det = link.publisher(keys.PEDS_DETECTIONS)
-    publish_path = link.publisher(keys.PATH_REFERENCE)
+    publish_mission = link.publisher(keys.MISSION_GOAL)
     ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, ready_inputs=ready_inputs,
                          watch=watch, diag_inbox=diag_inbox, stop_event=stop_event)
 
@@ -178,6 +167,7 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     ids = (np.arange(peds.count, dtype=np.int64) if with_ids
            else np.full(peds.count, -1, dtype=np.int64))
     t0 = time.time()
+    mission = scenario.mission(world.v_ref_mps, t0, f"{scenario.name}-{seed}-{t0:.3f}")
     observer = RunObserver(peds, scenario.waypoints_m, t0, scenario.time_limit_s, world)
     states_inbox.take()          # states from before t0 are not part of the run
     period_s = 1.0 / detection_rate_hz
@@ -194,7 +184,7 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
         publish_det(PedestrianDetections(stamp_s=now, ids=ids, positions_m=peds.detect(t)))
         sent += 1
         if now - last_path_s >= path_period_s - 1e-6:
-            publish_path(reference_path_msg(scenario, world, now))
+            publish_mission(mission)
             last_path_s = now
             paths += 1
         states = states_inbox.take()

@@ -4,8 +4,9 @@ One run of a scenario with a method and a seed:
 
 - every node (robot bridge, predictor, planners) is the same `Node` the service runs, built by its
   `build_node`, wrapped in a `BusContext` and ticked whenever it is due at its own `rate_hz`;
-- the robot bridge publishes the reference path (the scenario's, given to it as an override);
-  the simulation publishes the pedestrians' detections
+- the simulation gives the robot bridge the scenario's reference path as a mission at t = 0
+  (`Scenario.mission`, end 'pass'), which the bridge publishes; it publishes the pedestrians'
+  detections
   (`PedestrianSet.detect`) on `peds/detections` at `detection_rate_hz` (20 Hz), or with
   `oracle_predictions` the true constant-velocity futures on `peds/predictions` instead;
 - the base step is the greatest common divisor of every period, at most `max_step_s` (0.05 s);
@@ -44,7 +45,7 @@ from services.robot_bridge.node import RobotBridgeNode
 from services.robot_bridge.sim_robot import SimulatedRobot
 from sim.methods import Planners, build_service_node
 from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m
-from sim.scenarios import Scenario
+from sim.scenarios import BENCHMARK_BRIDGE_OPTIONS, Scenario
 
 # Nodes whose tick time is not a planner's compute time (the bridge only integrates the robot).
 _NOT_TIMED = ("robot_bridge",)
@@ -132,13 +133,9 @@ class LockstepSim:
         """A fresh robot bridge (robot at the path's start, heading along it, at rest;
         EXPERIMENTS.md: (0, 0), heading 0) and a fresh predictor, unless the oracle predicts."""
         x_m, y_m, heading_rad = self.scenario.start_pose()
-        config = load_bridge_config(
-            self.config_paths.get("robot_bridge"),
-            reference_path=[tuple(map(float, p)) for p in self.scenario.waypoints_m],
-            road_width_m=float(self.scenario.road_width_m), v_ref_mps=float(self.world.v_ref_mps),
-            # the bridge announces the mission here: it publishes the path, nothing to wait for
-            publish_path=True, hold_until_path=False,
-            **self.overrides.get("robot_bridge", {}))
+        config = load_bridge_config(self.config_paths.get("robot_bridge"),
+                                    **{**BENCHMARK_BRIDGE_OPTIONS,
+                                       **self.overrides.get("robot_bridge", {})})
         # the simulation owns the simulated robot (the truth it judges) and hands it to the bridge
         self.robot = SimulatedRobot(self.world.robot, x_m, y_m, heading_rad, 0.0,
                                     max_substep_s=config.max_substep_s)
@@ -172,6 +169,7 @@ class LockstepSim:
         self._own = self._bridge_and_predictor()
         nodes = self._own + list(self.planners.nodes)
         self.contexts = {n.name: BusContext(n, bus) for n in nodes}
+        bus.publish(keys.MISSION_GOAL, self.scenario.mission(world.v_ref_mps))  # taken at t = 0
         robot = self.robot
 
         rates = [n.rate_hz for n in nodes]

@@ -13,6 +13,12 @@ import numpy as np
 
 from common.config import DEFAULT_ROAD_M, ConfigError, bounded, load, load_yaml
 from common.geometry import Polyline
+from common.messages import Mission
+
+# The benchmark's protocol (EXPERIMENTS.md) for the robot bridge: a run ends past the end of the
+# path or at the time limit, so the bridge aborts for neither a stall nor missing commands
+# (a fault test cuts the commands and expects the run to go on)
+BENCHMARK_BRIDGE_OPTIONS = {"no_progress_s": 0.0, "fault_s": 0.0}
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,16 @@ class Scenario:
         tangent = path.tangent(0.0)
         return (float(path.points_m[0][0]), float(path.points_m[0][1]),
                 float(np.arctan2(tangent[1], tangent[0])))
+
+    def mission(self, v_ref_mps: float, stamp_s: float = 0.0,
+                mission_id: str = "") -> Mission:
+        """The run as a mission for the robot bridge: the reference path at `v_ref_mps` [m/s]
+        within the time limit, end 'pass' (success once past the end, the benchmark's
+        protocol), id `mission_id` (default: the scenario's name)."""
+        return Mission(stamp_s=float(stamp_s), id=mission_id or self.name, kind="path",
+                       waypoints_m=self.waypoints_m, road_width_m=float(self.road_width_m),
+                       v_ref_mps=float(v_ref_mps), time_limit_s=float(self.time_limit_s),
+                       end="pass")
 
     def instantiate(self, seed: int) -> "PedestrianSet":
         """Draw run `seed`'s pedestrians: jittered fixed ones, then the random ones."""

@@ -6,16 +6,14 @@ guidance, or with guidance older than `guidance_max_age_s`, the core runs as LMP
 the diagnostics (`method`). Predictions are re-sampled to the MPCC's own time by their stamps;
 stale, lost or never received predictions (the predictor publishes only while its detector feed
 is live) cap the speed (`unknown_speed_mps`; `predictions_required`). A failed solve publishes the
-braking command along the last feasible plan, never silence. Without a reference path the
-straight road of EXPERIMENTS.md ((0, 0) -> (25, 0), the world's road width and preferred speed)
-is used.
+braking command along the last feasible plan, never silence. Without a reference path (no
+mission yet: the robot bridge publishes one only while a mission is active) nothing is
+published: the robot has nowhere to go.
 """
 from __future__ import annotations
 
-import numpy as np
-
 from common import keys
-from common.config import DEFAULT_ROAD_M, WorldConfig
+from common.config import WorldConfig
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from common.runtime.node import Input, Node, Output, TickContext
@@ -42,11 +40,8 @@ class MpccNode(Node):
         self.rate_hz = config.rate_hz
         self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.core = Mpcc(config, world)
-        self._default_path = ReferencePath(stamp_s=0.0, road_width_m=world.road_width_m,
-                                           v_ref_mps=world.v_ref_mps,
-                                           waypoints_m=np.array(DEFAULT_ROAD_M))
         self._extra: dict = {"method": "none", "status": "no-state"}
-        self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0}
+        self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0, "no_path": 0}
 
     def tick(self, ctx: TickContext) -> None:
         self.counts["ticks"] += 1
@@ -55,7 +50,11 @@ class MpccNode(Node):
             self.counts["no_state"] += 1
             self._extra = {"method": "none", "status": "no-state"}
             return
-        path = ctx.latest("path") or self._default_path
+        path = ctx.latest("path")
+        if path is None:
+            self.counts["no_path"] += 1
+            self._extra = {"method": "none", "status": "no-path"}
+            return
         result = self.core.step(state, ctx.latest("predictions"), path, ctx.latest("guidance"), ctx.now_s)
         ctx.publish("cmd", result.command)
         ctx.publish("plan", result.plan)

@@ -11,11 +11,12 @@ DEFAULT_CONFIG_PATH = Path(__file__).with_name("config.yaml")
 
 @dataclass(frozen=True)
 class RobotBridgeConfig:
-    """The bridge: rate, command watchdog, the robot's start, and its mission (reference path).
+    """The bridge: rate, command watchdog, the robot's start, and how it runs missions.
 
-    The robot's limits come from `WorldConfig.robot` (EXPERIMENTS.md), not from here.
-    `reference_path`, `road_width_m` and `v_ref_mps` left empty (null) come from the world (the
-    straight road `DEFAULT_ROAD_M`, (0, 0) -> (25, 0), 6 m, 2 m/s).
+    The robot's limits come from `WorldConfig.robot` (EXPERIMENTS.md), not from here. Where the
+    robot goes comes only from missions on mission/goal (services/robot_bridge/mission.py);
+    `road_width_m` and `v_ref_mps` are the defaults of a mission that gives none (null: the
+    world's, 6 m and 2 m/s).
     """
 
     rate_hz: float = bounded(50.0, 1.0, 1000.0)             # robot/state publication and control
@@ -36,18 +37,23 @@ class RobotBridgeConfig:
     start_y_m: float = 0.0
     start_heading_rad: float = bounded(0.0, -10.0, 10.0)
     start_v_mps: float = bounded(0.0, 0.0, 20.0)
-    # the mission, published on path/reference every path_period_s
+    # the active mission's path, published on path/reference at its start and every period
     path_period_s: float = bounded(1.0, 0.05, 60.0)
-    # false: the bridge publishes no path; whoever starts the mission does (gmpcc demo publishes
-    # it at the mission start t0, so the robot cannot drive before the pedestrians walk)
-    publish_path: bool = True
-    # true: hold the robot at rest, ignoring commands, until a path/reference arrives, and then
-    # accept only commands stamped at or after that path's stamp: the mission starts when its
-    # path is published (gmpcc demo), whatever a planner commanded before
-    hold_until_path: bool = False
-    reference_path: list[tuple[float, float]] | None = None
     road_width_m: float | None = bounded(None, 0.1, 100.0)
     v_ref_mps: float | None = bounded(None, 0.0, 20.0)
+    # missions (services/robot_bridge/mission.py): without an active one the robot is held at rest
+    goal_tolerance_m: float = bounded(0.3, 0.01, 10.0)       # 'stop' succeeds at rest this close to the end
+    stop_decel_mps2: float = bounded(1.0, 0.1, 3.0)          # 'stop': speed <= sqrt(2 a d) to the end
+    mission_time_limit_s: float = bounded(600.0, 1.0, 86400.0)   # of a mission that gives none
+    no_progress_s: float = bounded(10.0, 0.0, 3600.0)        # abort when stalled this long (0: never)
+    progress_min_m: float = bounded(0.1, 0.0, 10.0)          # the progress that resets that timer
+    # abort when the planner's commands are missing, or of one of fault_statuses, this long (0: never)
+    fault_s: float = bounded(5.0, 0.0, 3600.0)
+    fault_statuses: tuple[str, ...] = ("braking:internal-error", "braking:bad-state",
+                                       "braking:bad-path")
+    # polygon [[x_m, y_m], ...] every mission's path must stay inside (null: no fence)
+    geofence_m: list[tuple[float, float]] | None = None
+    status_period_s: float = bounded(1.0, 0.05, 60.0)        # mission/status besides every change
 
     def allows_emergency(self, status: str) -> bool:
         """Whether a command of this status may use the emergency deceleration: its kind (the
@@ -55,8 +61,8 @@ class RobotBridgeConfig:
         return status.split(":", 1)[0] in self.braking_statuses
 
     def validate(self, prefix: str) -> None:
-        if self.reference_path is not None and len(self.reference_path) < 2:
-            raise ConfigError("reference_path", "needs at least two waypoints")
+        if self.geofence_m is not None and len(self.geofence_m) < 3:
+            raise ConfigError("geofence_m", "a fence needs at least three corners")
 
 
 def load_config(config_path: str | Path | None = None, **overrides) -> RobotBridgeConfig:

@@ -11,9 +11,16 @@ start_x_m: 0.0              # robot start [m]
 start_y_m: 0.0
 start_heading_rad: 0.0
 start_v_mps: 0.0
-path_period_s: 1.0          # path/reference republication period [s]
-publish_path: true          # false: another program (gmpcc demo) publishes the path
-hold_until_path: false      # true: robot at rest, commands ignored, until a path arrives
-reference_path: null        # waypoints [[x_m, y_m], ...]; null: the straight road (0,0)->(25,0)
-road_width_m: null          # [m]; null: the world's (6 m)
-v_ref_mps: null             # preferred speed [m/s]; null: the world's (2 m/s)
+# Missions (gmpcc go / cancel / status): the robot is held at rest until one is active.
+path_period_s: 1.0          # the active mission's path/reference republication period [s]
+road_width_m: null          # a mission's road width when it gives none [m]; null: the world's (6 m)
+v_ref_mps: null             # a mission's preferred speed when it gives none [m/s]; null: the world's (2 m/s)
+goal_tolerance_m: 0.3       # a 'stop' mission succeeds at rest this close to its end point [m]
+stop_decel_mps2: 1.0        # 'stop': the bridge caps the speed at sqrt(2 a d), d left to the end [m/s^2]
+mission_time_limit_s: 600   # time limit of a mission that gives none [s]
+no_progress_s: 10           # abort when the progress along the path stalls this long [s] (0: never)
+progress_min_m: 0.1         # progress that counts [m]
+fault_s: 5                  # abort when commands are missing or of a fault status this long [s] (0: never)
+fault_statuses: [braking:internal-error, braking:bad-state, braking:bad-path]
+geofence_m: null            # polygon [[x_m, y_m], ...] missions must stay inside; null: no fence
+status_period_s: 1.0        # mission/status period, besides every change [s]

@@ -1,5 +1,6 @@
-"""The robot bridge service: drives the robot with the newest valid command, publishes its state,
-stops it on its own when commands stop, and publishes the mission's reference path.
+"""The robot bridge service: drives the robot with the newest valid command while a mission is
+active, publishes its state, stops it on its own when commands stop, and runs the missions
+(services/robot_bridge/mission.py: requests on mission/goal, mission/status, the path).
 
 Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
 1. the driver integrates the input applied since the previous tick up to t (zero-order hold);
@@ -15,12 +16,13 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
    holds (a = 0, omega = 0). From speed v the robot is at rest within
    cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one tick period;
 5. robot/state is published with the applied input, the watchdog flag and the rejected count;
-   path/reference every path_period_s (unless publish_path is false: then the program that
-   starts the mission publishes it, as `gmpcc demo` does).
+   mission/status at every change and every status_period_s; the active mission's
+   path/reference at its start and every path_period_s.
 
 Before the first command the robot is held at rest and `watchdog_braking` is true: the bridge,
-not a planner, is in charge. With `hold_until_path` it stays so until a path/reference arrives
-and accepts only commands stamped at or after that path's stamp (the mission's start t0).
+not a planner, is in charge. Without an active mission it stays so whatever is commanded (the
+robot never moves before a mission), and it accepts only commands stamped at or after the
+mission's start; a 'stop' mission caps the accepted command's speed to come to rest at the end.
 """
 from __future__ import annotations
 
@@ -29,30 +31,29 @@ import dataclasses
 import numpy as np
 
 from common import keys
-from common.config import DEFAULT_ROAD_M, WorldConfig
-from common.messages import ReferencePath, RobotState, VelocityCommand
-from common.runtime.node import LATEST, Input, Node, Output, TickContext
+from common.config import WorldConfig
+from common.messages import Mission, MissionStatus, ReferencePath, RobotState, VelocityCommand
+from common.runtime.node import LATEST, QUEUE, Input, Node, Output, TickContext
 from services.robot_bridge.config import RobotBridgeConfig, load_config
 from services.robot_bridge.driver import Driver, SimDriver
+from services.robot_bridge.mission import MissionCore
 from services.robot_bridge.sim_robot import SimulatedRobot
 
 
 class RobotBridgeNode(Node):
     name = "robot_bridge"
-    inputs = (Input("cmd", keys.ROBOT_CMD, VelocityCommand, LATEST),)
+    inputs = (Input("cmd", keys.ROBOT_CMD, VelocityCommand, LATEST),
+              Input("mission", keys.MISSION_GOAL, Mission, QUEUE, queue_size=16))
     outputs = (Output("state", keys.ROBOT_STATE, RobotState),
-               Output("path", keys.PATH_REFERENCE, ReferencePath))
+               Output("path", keys.PATH_REFERENCE, ReferencePath),
+               Output("mission_status", keys.MISSION_STATUS, MissionStatus))
 
     def __init__(self, config: RobotBridgeConfig, world: WorldConfig, driver: Driver | None = None):
         self.config = config
         self.world = world
         self.rate_hz = config.rate_hz
-        if config.hold_until_path:   # the mission's start: the first path/reference to arrive
-            self.inputs = (*type(self).inputs,
-                           Input("path", keys.PATH_REFERENCE, ReferencePath, LATEST))
         self.driver = driver if driver is not None else make_driver(config, world)
-        self.path = self._reference_path(config, world)
-        self._last_path_s: float | None = None
+        self.mission = MissionCore(config, world)
         self._seen_cmd: VelocityCommand | None = None   # newest command looked at (identity)
         self._active: VelocityCommand | None = None      # newest accepted command
         self._active_deadline_s = -np.inf
@@ -63,16 +64,12 @@ class RobotBridgeNode(Node):
         self.cmd_expired = 0        # already expired by its stamp on arrival
         self.cmd_rejected_codec = 0  # refused by the runner's decoder (bad payloads)
         self.watchdog_activations = 0
-        self.cmd_held = 0            # commands ignored while waiting for the mission's path
-        self._mission_stamp_s: float | None = None if config.hold_until_path else -np.inf
+        self.cmd_held = 0            # commands ignored: no active mission, or from before it
 
-    @staticmethod
-    def _reference_path(config: RobotBridgeConfig, world: WorldConfig) -> ReferencePath:
-        waypoints = config.reference_path if config.reference_path is not None else DEFAULT_ROAD_M
-        width = config.road_width_m if config.road_width_m is not None else world.road_width_m
-        v_ref = config.v_ref_mps if config.v_ref_mps is not None else world.v_ref_mps
-        return ReferencePath(stamp_s=0.0, road_width_m=float(width), v_ref_mps=float(v_ref),
-                             waypoints_m=np.asarray(waypoints, dtype=float).reshape(-1, 2))
+    @property
+    def path(self) -> ReferencePath | None:
+        """The path of the current (or last) mission, None before the first."""
+        return self.mission.reference
 
     @property
     def cmd_rejected(self) -> int:
@@ -91,10 +88,11 @@ class RobotBridgeNode(Node):
         # the runner counts payloads its decoder refused
         self.cmd_rejected_codec = int(ctx.rejected("cmd"))
 
-        if self._mission_stamp_s is None:
-            path = ctx.latest("path")
-            if path is not None:
-                self._mission_stamp_s = float(path.stamp_s)
+        # missions first: a mission accepted now gates the commands of this tick
+        measured = self.driver.read(now_s)
+        for name, msg in self.mission.tick(ctx.drain("mission"), measured, now_s,
+                                           None if self.braking else self._active):
+            ctx.publish(name, msg)
 
         cmd = ctx.latest("cmd")
         if cmd is not None and cmd is not self._seen_cmd:
@@ -102,24 +100,27 @@ class RobotBridgeNode(Node):
             self.cmd_received += 1
             received_s = ctx.received_s("cmd")
             received_s = now_s if received_s is None else min(received_s, now_s)
-            if self._mission_stamp_s is None or cmd.stamp_s < self._mission_stamp_s:
-                self.cmd_held += 1   # computed before the mission's path existed
-            elif not cmd.valid_for_s > 0:
+            if not cmd.valid_for_s > 0:
                 self.cmd_invalid += 1
             elif self._stamp_deadline_s(cmd) < now_s:
                 self.cmd_expired += 1
+            elif not self.mission.accepts(cmd.stamp_s):
+                self.cmd_held += 1   # no active mission, or computed before it started
             else:
                 self._active = cmd
                 self._active_deadline_s = min(received_s + min(cfg.cmd_timeout_s, cmd.valid_for_s),
                                               self._stamp_deadline_s(cmd))
 
-        active = self._active if now_s <= self._active_deadline_s else None
+        active = (self._active if now_s <= self._active_deadline_s and self.mission.active
+                  else None)
         if active is not None:
             self.braking = False
-            self.driver.send(active.accel_mps2, active.omega_radps, active.v_mps,
-                             emergency=cfg.allows_emergency(active.status))
+            accel_mps2, v_mps = self.mission.limit(active.accel_mps2, active.v_mps, measured)
+            self.driver.send(accel_mps2, active.omega_radps, v_mps,
+                             emergency=cfg.allows_emergency(active.status)
+                             or accel_mps2 < active.accel_mps2)
         else:
-            if not self.braking:
+            if not self.braking and self.mission.active:   # not the end of a mission
                 self.watchdog_activations += 1
             self.braking = True
             self._active = None
@@ -131,17 +132,13 @@ class RobotBridgeNode(Node):
         state = self.driver.read(now_s)
         ctx.publish("state", dataclasses.replace(state, watchdog_braking=self.braking,
                                                  cmd_rejected=self.cmd_rejected))
-        if cfg.publish_path and (self._last_path_s is None
-                                 or now_s - self._last_path_s >= cfg.path_period_s - 1e-9):
-            self._last_path_s = now_s
-            ctx.publish("path", dataclasses.replace(self.path, stamp_s=now_s))
 
     def diagnostics_extra(self) -> dict:
         return {"cmd_received": self.cmd_received, "cmd_rejected": self.cmd_rejected,
                 "cmd_rejected_codec": self.cmd_rejected_codec, "cmd_invalid": self.cmd_invalid,
                 "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
                 "watchdog_activations": self.watchdog_activations, "cmd_held": self.cmd_held,
-                "v_mps": round(float(self.driver.v_mps), 4)}
+                "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics()}
 
     def close(self) -> None:
         self.driver.close()
@@ -159,7 +156,7 @@ def make_driver(config: RobotBridgeConfig, world: WorldConfig) -> Driver:
 def build_node(config_path: str | None = None, world: WorldConfig | None = None,
                driver: Driver | None = None, **overrides) -> RobotBridgeNode:
     """The robot bridge from its config file (default: the package's config.yaml) with
-    `overrides` of top-level fields (reference_path=[[x, y], ...], start_x_m=...), driving
+    `overrides` of top-level fields (start_x_m=..., geofence_m=[[x, y], ...]), driving
     `driver` (default: the one the config names, built by `make_driver`)."""
     world = world or WorldConfig()
     return RobotBridgeNode(load_config(config_path, **overrides), world, driver)

@@ -5,14 +5,15 @@ would), because the test process itself sits in the host's namespace and cannot 
 "hosts". The time base is `orchestration`'s (as `gmpcc demo`):
 
 - it waits until every service of --wait-for holds its liveliness token and the links are
-  proven: robot/state and mpcc/plan reach it, the predictor's diagnostics reach it (across the
+  proven: robot/state reaches it, the predictor's diagnostics reach it (across the
   veth link: the predictor publishes predictions only once detections flow, from t0), and the
   guidance planner's and the MPCC's diagnostics show robot state received (across the link);
-- then t0 = now: it publishes the reference path at t0 and every --path-period-s (republished,
-  so a restarted planner gets it again), and from t0 the scenario's pedestrians as detections
-  (`PedestrianSet.detect(t - t0)`, ids given) at --detect-rate-hz. The robot bridge is started
-  with `orchestra.bridge_options` (hold_until_path): it holds the robot at rest until that
-  path arrives, so the robot cannot drive before the pedestrians walk;
+- then t0 = now: it publishes the scenario as a mission (`Scenario.mission`, end 'pass') at t0
+  and every --path-period-s (the same id: the bridge answers a repeat and changes nothing; the
+  bridge republishes the path, so a restarted planner gets it again), and from t0 the
+  scenario's pedestrians as detections (`PedestrianSet.detect(t - t0)`, ids given) at
+  --detect-rate-hz. The robot bridge holds the robot at rest until the mission arrives, so the
+  robot cannot drive before the pedestrians walk;
 - it records one JSON object per line on stdout, with this process's receive time `rx` (wall
   clock: on one machine the same clock every service stamps with):
   {"k": "alive", "svc", "alive"}     liveliness of <ns>/alive/<svc>
@@ -43,7 +44,6 @@ from common import keys
 from common import messages as m
 from common.config import WorldConfig
 from common.runtime.client import Client
-from orchestration.mission import reference_path_msg
 from common.runtime.session import SessionOptions, add_zenoh_arguments
 from sim.scenarios import load_scenario
 
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
             ("guid", keys.GUIDANCE_TRAJECTORIES), ("pred", keys.PEDS_PREDICTIONS))}
         diag = link.subscribe(f"{keys.DIAG_PREFIX}/*", m.ServiceDiagnostics)
         publish_det = link.publisher(keys.PEDS_DETECTIONS)
-        publish_path = link.publisher(keys.PATH_REFERENCE)
+        publish_mission = link.publisher(keys.MISSION_GOAL)
         alive: set[str] = set()
         seen: set[str] = set()                 # kinds of message received before t0
         diag_from: set[str] = set()            # services whose diagnostics reached us
@@ -104,17 +104,18 @@ def main(argv=None) -> int:
                 (alive.add if is_alive else alive.discard)(svc)
                 _record(out, "alive", rx, svc=svc, alive=is_alive)
             if (t0 is None and all(s in alive for s in wanted)
-                    and {"state", "plan"} <= seen
+                    and "state" in seen
                     and ("predictor" in diag_from or "predictor" not in wanted)
                     and all(inputs_ok.get(s, s not in wanted) for s in READY_INPUTS)):
                 t0 = next_det = next_path = now
+                mission = scenario.mission(world.v_ref_mps, t0, f"{scenario.name}-{t0:.3f}")
                 _record(out, "t0", now, t0=t0)
             if next_det is not None and now >= next_det:
                 publish_det(m.PedestrianDetections(stamp_s=now, ids=ids,
                                                    positions_m=peds.detect(now - t0)))
                 next_det = max(next_det + 1.0 / args.detect_rate_hz, now)
             if next_path is not None and now >= next_path:
-                publish_path(reference_path_msg(scenario, world, now))
+                publish_mission(mission)
                 next_path = max(next_path + args.path_period_s, now)
             for msg in inboxes["state"].take():
                 _record(out, "state", now, t=msg.stamp_s, x=msg.x_m, y=msg.y_m,

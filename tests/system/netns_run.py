@@ -157,7 +157,7 @@ class SplitRun:
     """One run of a scenario with the robot/laptop split (see the module docstring).
 
     `options` are per-service `--set` overrides on top of the placement's; the robot bridge also
-    gets `orchestra.bridge_options(scenario)` (held at rest until the mission's path at t0).
+    gets `orchestra.bridge_options(scenario)` (held at rest until the mission at t0).
     """
 
     def __init__(self, log_dir: Path, scenario: str = "headon-2", seed: int = 0,
@@ -177,7 +177,7 @@ class SplitRun:
         specs = []
         for side, placement in (("robot", self.robot), ("laptop", self.laptop)):
             for name in placement.services:
-                extra = dict(bridge_options(self.scenario, self.world)) if name == "robot_bridge" else {}
+                extra = dict(bridge_options(self.scenario)) if name == "robot_bridge" else {}
                 extra.update(opts.get(name, {}))
                 specs.append(PlacedService(
                     name=name, listen=tuple(placement.services[name].listen), options=extra,

@@ -13,7 +13,7 @@ import pytest
 
 from cli.demo import parse_rates, plan_services
 from common.config import ConfigError, WorldConfig
-from common.messages import ReferencePath, RobotState, ServiceDiagnostics, VelocityCommand
+from common.messages import RobotState, ServiceDiagnostics, VelocityCommand
 from common.runtime.node import Bus, BusContext
 from common.runtime.client import Client
 from orchestration.diagnostics import DiagCollector
@@ -98,7 +98,7 @@ def test_rates_and_overrides_checked():
     plan = plan_services("guidance", sc, WorldConfig(), rates="guidance=10")
     assert plan["names"] == ["robot_bridge", "predictor", "guidance", "mpcc"]
     assert plan["rates_hz"] == {"robot_bridge": 50, "predictor": 20, "guidance": 10.0, "mpcc": 20}
-    assert plan["options"]["robot_bridge"]["publish_path"] is False
+    assert plan["options"]["robot_bridge"]["no_progress_s"] == 0.0   # the benchmark's protocol
     assert "guidance" not in plan_services("lmpcc", sc, WorldConfig())["names"]
     with pytest.raises(ConfigError, match="guidance"):
         plan_services("lmpcc", sc, WorldConfig(), rates="guidance=10")   # not started by lmpcc
@@ -112,23 +112,21 @@ def test_demo_refuses_bad_scenario_with_exit_2(tmp_path):
     assert out.returncode == 2 and "road_width_m" in out.stderr
 
 
-def test_bridge_holds_until_the_mission_path():
-    """With hold_until_path the robot stays at rest whatever is commanded before the path; a
-    command stamped before the path's stamp is ignored, one after it drives."""
+def test_bridge_holds_until_the_mission():
+    """The robot stays at rest whatever is commanded before the mission; a command stamped
+    before the bridge took the mission is ignored, one after it drives."""
     sc = load_scenario("headon-2")
     bridge = build_bridge(**bridge_options(sc))
     bus = Bus()
     ctx = BusContext(bridge, bus)
     go = dict(v_mps=1.0, omega_radps=0.0, accel_mps2=2.0, valid_for_s=0.25)
-    for k in range(10):                                     # 0.2 s of commands, no path
+    for k in range(10):                                     # 0.2 s of commands, no mission
         t = 0.02 * k
         bus.publish("robot/cmd", VelocityCommand(stamp_s=t, **go))
         ctx.tick(t)
     assert bridge.driver.v_mps == 0.0 and bridge.cmd_held == 10
-    path = ReferencePath(stamp_s=0.25, road_width_m=6.0, v_ref_mps=2.0,
-                         waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
-    bus.publish("path/reference", path)
-    bus.publish("robot/cmd", VelocityCommand(stamp_s=0.24, **go))    # computed before the path
+    bus.publish("mission/goal", sc.mission(2.0, stamp_s=0.25))
+    bus.publish("robot/cmd", VelocityCommand(stamp_s=0.25, **go))    # before the bridge took it
     ctx.tick(0.26)
     ctx.tick(0.30)
     assert bridge.driver.v_mps == 0.0 and bridge.cmd_held == 11

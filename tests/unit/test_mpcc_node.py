@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import keys
-from common.messages import PedestrianPredictions, RobotState
+from common.messages import PedestrianPredictions, ReferencePath, RobotState
 from common.runtime.node import Bus, BusContext
 from services.mpcc.node import build_node
 
@@ -14,6 +14,10 @@ def empty_predictions(t_s: float) -> PedestrianPredictions:
     return PedestrianPredictions(stamp_s=t_s, dt_s=0.05, radius_m=0.3, ids=np.zeros(0, np.int64),
                                  positions_m=np.zeros((0, 121, 2)), velocities_mps=np.zeros((0, 2)),
                                  covariances_m2=np.zeros((0, 121, 2, 2)))
+
+
+ROAD = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0,
+                     waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]))
 
 
 def test_node_publishes_nothing_without_state_then_plans():
@@ -28,6 +32,10 @@ def test_node_publishes_nothing_without_state_then_plans():
     assert node.diagnostics_extra()["status"] == "no-state"
     bus.publish(keys.ROBOT_STATE, RobotState(0.0, 0.0, 0.0, 0.0, 0.5))
     bus.publish(keys.PEDS_PREDICTIONS, empty_predictions(0.05))     # an empty road
+    ctx.tick(0.05)
+    assert got["cmd"] == [] and got["plan"] == []                   # no mission: no path
+    assert node.diagnostics_extra()["status"] == "no-path"
+    bus.publish(keys.PATH_REFERENCE, ROAD)
     ctx.tick(0.05)
     assert len(got["cmd"]) == 1 and len(got["plan"]) == 1
     cmd, plan = got["cmd"][0], got["plan"][0]
@@ -48,6 +56,7 @@ def test_node_without_predictions_caps_the_speed():
     bus.subscribe(keys.ROBOT_CMD, cmds.append)
     ctx = BusContext(node, bus)
     bus.publish(keys.ROBOT_STATE, RobotState(0.0, 0.0, 0.0, 0.0, 0.5))
+    bus.publish(keys.PATH_REFERENCE, ROAD)
     ctx.tick(0.05)
     assert len(cmds) == 1 and cmds[0].status == "ok"
     assert cmds[0].accel_mps2 < 0          # 0.5 m/s is above the 0.25 m/s cap: slowing down

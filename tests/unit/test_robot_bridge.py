@@ -1,5 +1,6 @@
 """Robot bridge: the simulated robot (closed-form checks) and the node's watchdog, clipping and
-command checks, in simulated time on the in-process bus."""
+command checks, in simulated time on the in-process bus (with a mission: without one the bridge
+holds the robot whatever is commanded, tests/unit/test_mission.py)."""
 from __future__ import annotations
 
 import math
@@ -10,7 +11,7 @@ import pytest
 
 from common import codec, keys
 from common.config import ConfigError, RobotConfig, WorldConfig
-from common.messages import ReferencePath, RobotState, VelocityCommand
+from common.messages import Mission, ReferencePath, RobotState, VelocityCommand
 from common.runtime.node import Bus, BusContext, InputState
 from services.robot_bridge.node import RobotBridgeNode, build_node
 from services.robot_bridge.sim_robot import SimulatedRobot
@@ -73,10 +74,16 @@ def test_state_reports_applied_input():
 
 
 # -- node on the in-process bus -----------------------------------------------------------------
-class Rig:
-    """A bridge node on a Bus with a recorder of what it publishes."""
+# a mission far longer than any test drives, ended 'pass': it never caps the commands
+LONG_ROAD = Mission(stamp_s=0.0, id="long-road", kind="path",
+                    waypoints_m=np.array([[0.0, 0.0], [1000.0, 0.0]]), end="pass")
 
-    def __init__(self, through_codec=True, **overrides):
+
+class Rig:
+    """A bridge node on a Bus with a recorder of what it publishes, given `mission` (taken at
+    the first tick, t = 0)."""
+
+    def __init__(self, through_codec=True, mission: Mission | None = LONG_ROAD, **overrides):
         self.bus = Bus(through_codec=through_codec)
         self.node = build_node(**overrides)
         self.ctx = BusContext(self.node, self.bus)
@@ -84,6 +91,8 @@ class Rig:
         self.paths: list[ReferencePath] = []
         self.bus.subscribe(keys.ROBOT_STATE, self.states.append)
         self.bus.subscribe(keys.PATH_REFERENCE, self.paths.append)
+        if mission is not None:
+            self.bus.publish(keys.MISSION_GOAL, mission)
         self.period_s = 1.0 / self.node.rate_hz
         self.k = 0
 
@@ -238,8 +247,13 @@ def test_bad_payloads_are_rejected_counted_and_never_move_the_robot():
     assert node.diagnostics_extra()["cmd_rejected_codec"] == 3
 
 
-def test_reference_path_published_about_once_a_second_from_config():
-    rig = Rig(reference_path=[(0, 0), (10, 2), (20, 0)], road_width_m=4.0)
+def _bent(**fields) -> Mission:
+    return Mission(stamp_s=0.0, id="bent", kind="path",
+                   waypoints_m=np.array([[0.0, 0.0], [10.0, 2.0], [20.0, 0.0]]), **fields)
+
+
+def test_reference_path_published_about_once_a_second_from_the_mission():
+    rig = Rig(mission=_bent(road_width_m=4.0))
     for _ in range(int(3.0 * rig.node.rate_hz) + 1):   # 0 .. 3 s
         rig.tick()
     assert [p.stamp_s for p in rig.paths] == pytest.approx([0.0, 1.0, 2.0, 3.0])
@@ -248,14 +262,17 @@ def test_reference_path_published_about_once_a_second_from_config():
     assert (p.road_width_m, p.v_ref_mps) == (4.0, WorldConfig().v_ref_mps)
 
 
-def test_reference_path_from_config_values_and_defaults():
-    """The mission reaches the bridge as data; it knows nothing of scenarios."""
-    node = build_node()
-    assert node.path.waypoints_m.tolist() == [[0, 0], [25, 0]]
-    assert (node.path.road_width_m, node.path.v_ref_mps) == (6.0, 2.0)
-    node = build_node(reference_path=[[1, 2], [9, 2], [9, 8]], road_width_m=3.0, v_ref_mps=1.5)
-    assert node.path.waypoints_m.tolist() == [[1, 2], [9, 2], [9, 8]]
-    assert (node.path.road_width_m, node.path.v_ref_mps) == (3.0, 1.5)
+def test_reference_path_from_the_mission_and_config_defaults():
+    """The mission reaches the bridge as data; it knows nothing of scenarios. A mission that
+    gives no road width or speed gets the config's, or the world's."""
+    rig = Rig(mission=_bent())
+    assert rig.node.path is None                      # no mission taken yet
+    rig.tick()
+    assert rig.node.path.waypoints_m.tolist() == [[0, 0], [10, 2], [20, 0]]
+    assert (rig.node.path.road_width_m, rig.node.path.v_ref_mps) == (6.0, 2.0)
+    rig = Rig(mission=_bent(), road_width_m=3.0, v_ref_mps=1.5)
+    rig.tick()
+    assert (rig.node.path.road_width_m, rig.node.path.v_ref_mps) == (3.0, 1.5)
     with pytest.raises(ConfigError, match="scenario"):
         build_node(scenario="headon-2")
 
@@ -276,5 +293,6 @@ def test_node_is_a_plain_node():
     node = build_node()
     assert isinstance(node, RobotBridgeNode)
     assert node.name == "robot_bridge" and node.rate_hz == 50.0
-    assert {i.key for i in node.inputs} == {keys.ROBOT_CMD}
-    assert {o.key for o in node.outputs} == {keys.ROBOT_STATE, keys.PATH_REFERENCE}
+    assert {i.key for i in node.inputs} == {keys.ROBOT_CMD, keys.MISSION_GOAL}
+    assert {o.key for o in node.outputs} == {keys.ROBOT_STATE, keys.PATH_REFERENCE,
+                                             keys.MISSION_STATUS}
