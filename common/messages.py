@@ -178,14 +178,17 @@ class VelocityCommand:
     status: str = "ok"
 
 
-@message("path.reference")
+@message("path.reference", version=2)   # 2: end
 class ReferencePath:
-    """The high-level reference path: waypoints (w, 2), road width and preferred speed."""
+    """The high-level reference path: waypoints (w, 2), road width and preferred speed. `end`
+    'pass': the road goes on past the last waypoint; 'stop': the robot is to come to rest at it
+    (the mission's end, `Mission.end`)."""
 
     stamp_s: float
     road_width_m: float
     v_ref_mps: float
     waypoints_m: np.ndarray = array_field("f8", ("w", 2))
+    end: str = "pass"
 
 
 MISSION_KINDS = ("path", "goal", "cancel")

@@ -73,6 +73,10 @@ class MpccConfig:
     slack: SlackConfig = field(default_factory=SlackConfig)
     spline: SplineConfig = field(default_factory=SplineConfig)
     guidance_max_age_s: float = bounded(0.3, 0.0, 60.0)       # older guidance -> LMPCC
+    # the last metres of a path with end 'stop' are followed without guidance (LMPCC on the
+    # path): the guidance trajectories come in beside the end point, where the robot bridge
+    # stops the robot (0: guidance to the end)
+    stop_approach_m: float = bounded(8.0, 0.0, 1000.0)
     predictions_max_age_s: float = bounded(0.5, 0.0, 60.0)    # older (or lost) -> pedestrians unknown
     predictions_forget_age_s: float = bounded(6.0, 0.0, 600.0)  # older predictions are not used at all
     unknown_speed_mps: float = bounded(0.25, 0.0, 20.0)        # speed cap while pedestrians are unknown

@@ -29,6 +29,7 @@ spline:                      # contouring path: C1 cubic Hermite segments in arc
   segment_length_m: 1.0      # [m]
   back_m: 0.5                # window starts this far behind the robot [m]
 guidance_max_age_s: 0.3      # older guidance -> LMPCC on the reference path [s]; 0.5 switched 0.51-0.54 s after a crash (docs/faults.md)
+stop_approach_m: 8.0         # a 'stop' path's last metres without guidance (LMPCC on the path), so the robot stops at the end point, not beside it [m]
 predictions_max_age_s: 0.5   # older or lost predictions -> pedestrians unknown, reduced speed [s]
 predictions_forget_age_s: 6.0  # predictions older than this are not used for constraints at all [s]; 2 s left the robot blind in a 3 s link cut (docs/faults.md)
 unknown_speed_mps: 0.25      # speed cap while pedestrians are unknown [m/s]; 0.5 grazed a pedestrian once in 6 link cuts (docs/faults.md)

@@ -12,8 +12,11 @@ published: the robot has nowhere to go.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from common import keys
 from common.config import WorldConfig
+from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from common.runtime.node import Input, Node, Output, TickContext
@@ -42,6 +45,7 @@ class MpccNode(Node):
         self.core = Mpcc(config, world)
         self._extra: dict = {"method": "none", "status": "no-state"}
         self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0, "no_path": 0}
+        self._approach: tuple = (None, None)   # (path, its Polyline) of _stop_approach
 
     def tick(self, ctx: TickContext) -> None:
         self.counts["ticks"] += 1
@@ -55,13 +59,27 @@ class MpccNode(Node):
             self.counts["no_path"] += 1
             self._extra = {"method": "none", "status": "no-path"}
             return
-        result = self.core.step(state, ctx.latest("predictions"), path, ctx.latest("guidance"), ctx.now_s)
+        guidance = None if self._stop_approach(state, path) else ctx.latest("guidance")
+        result = self.core.step(state, ctx.latest("predictions"), path, guidance, ctx.now_s)
         ctx.publish("cmd", result.command)
         ctx.publish("plan", result.plan)
         self.counts["planned"] += 1
         if result.status.startswith("braking"):
             self.counts["braking"] += 1
         self._extra = result.extra
+
+    def _stop_approach(self, state: RobotState, path: ReferencePath) -> bool:
+        """Within `stop_approach_m` of the end of a path that ends with a stop."""
+        if path.end != "stop" or not self.config.stop_approach_m > 0:
+            return False
+        if path is not self._approach[0]:
+            try:
+                self._approach = (path, Polyline(path.waypoints_m))
+            except ValueError:   # a bad path: the core brakes on it
+                self._approach = (path, None)
+        ref = self._approach[1]
+        return ref is not None and (ref.length_m - ref.project(np.array([state.x_m, state.y_m]))
+                                    <= self.config.stop_approach_m)
 
     def diagnostics_extra(self) -> dict:
         keep = ("method", "status", "guidance_age_s", "predictions_age_s", "peds_unknown", "solve_ms",

@@ -26,6 +26,7 @@ transport inside (the node feeds it requests and the robot's state, and publishe
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import OrderedDict
 
@@ -172,12 +173,24 @@ class MissionCore:
 
     def limit(self, accel_mps2: float, v_mps: float, state: RobotState) -> tuple[float, float]:
         """The (acceleration [m/s^2], velocity set-point [m/s]) to apply instead of a command's:
-        unchanged for 'pass'; for 'stop' at most what keeps the speed under sqrt(2 a d) by the
-        next tick (d [m] left to the end point along the path), down to the braking limit."""
+        unchanged for 'pass'; for 'stop' at most what keeps the speed under v_cap = sqrt(2 a d)
+        (d [m] left to the end point along the path, a = stop_decel_mps2), down to the braking
+        limit. On the profile it is the constant deceleration v^2 / (2 d) that stops the robot at
+        the end point however long it is applied (a late tick does not stop it short); below it,
+        what reaches the profile by the next tick."""
         if self.end != "stop" or self.path is None:
             return accel_mps2, v_mps
-        v_cap = math.sqrt(2.0 * self.config.stop_decel_mps2 * max(self._left_m, 0.0))
-        a_cap = max((v_cap - state.v_mps) / self.dt_s, self.robot.brake_accel_mps2)
+        d_m, v_now = self._left_m, max(state.v_mps, 0.0)
+        v_cap = math.sqrt(2.0 * self.config.stop_decel_mps2 * max(d_m, 0.0))
+        if v_now <= 0.0 and d_m <= 0.0:
+            a_cap = 0.0                                # at rest at (or past) the end: hold
+        elif d_m <= 0.0:
+            a_cap = self.robot.brake_accel_mps2
+        elif v_now >= v_cap:
+            a_cap = -v_now * v_now / (2.0 * d_m)
+        else:
+            a_cap = (v_cap - v_now) / self.dt_s
+        a_cap = max(a_cap, self.robot.brake_accel_mps2)
         return min(accel_mps2, a_cap), min(v_mps, v_cap)
 
     # ------------------------------------------------------------------ one tick
@@ -195,9 +208,7 @@ class MissionCore:
             out.append(("mission_status", self.status(now_s)))
             self._last_status_s = now_s
         if self.active and now_s - self._last_path_s >= self.config.path_period_s - 1e-9:
-            out.append(("path", ReferencePath(
-                stamp_s=now_s, road_width_m=self.reference.road_width_m,
-                v_ref_mps=self.reference.v_ref_mps, waypoints_m=self.reference.waypoints_m)))
+            out.append(("path", dataclasses.replace(self.reference, stamp_s=float(now_s))))
             self._last_path_s = now_s
         return out
 
@@ -246,7 +257,8 @@ class MissionCore:
         self.reference = ReferencePath(
             stamp_s=float(now_s),
             road_width_m=float(req.road_width_m or self.default_width_m),
-            v_ref_mps=float(req.v_ref_mps or self.default_v_ref_mps), waypoints_m=waypoints)
+            v_ref_mps=float(req.v_ref_mps or self.default_v_ref_mps), waypoints_m=waypoints,
+            end=req.end)
         self.state, self.id, self.reason, self.end = ACTIVE, req.id, "", req.end
         self.start_s = float(now_s)
         self.time_limit_s = float(req.time_limit_s or self.config.mission_time_limit_s)

@@ -1,6 +1,6 @@
 """Missions in the robot bridge (services/robot_bridge/mission.py) on the in-process bus, in
 simulated time: the robot held without one, the stop at the end, pass, cancel, replace, refusals,
-aborts, and the status stream."""
+aborts, and the status stream; and the MPCC's side of a stop (the path itself at the end)."""
 from __future__ import annotations
 
 import math
@@ -10,8 +10,10 @@ import pytest
 
 from common import keys
 from common.config import ConfigError, RobotConfig, WorldConfig
-from common.messages import Mission, MissionStatus, ReferencePath, RobotState, VelocityCommand
+from common.messages import (GuidanceTrajectories, Mission, MissionStatus, PedestrianPredictions,
+                             ReferencePath, RobotState, VelocityCommand)
 from common.runtime.node import Bus, BusContext
+from services.mpcc.node import build_node as build_mpcc
 from services.robot_bridge.mission import check_mission, inside_polygon
 from services.robot_bridge.node import build_node
 
@@ -103,6 +105,7 @@ def test_goal_stop_comes_to_rest_at_the_goal_and_holds():
     rig.tick()
     assert rig.answers("ten")[0].state == "active"
     assert rig.paths[0].waypoints_m.tolist() == [[0.0, 0.0], [10.0, 0.0]]
+    assert rig.paths[0].end == "stop"                         # the planners know it ends here
     rest = rig.until(lambda s: rig.last.state != "active", 30.0)
     assert rig.last.state == "succeeded" and rig.last.id == "ten"
     assert abs(rest.v_mps) <= 0.02 and abs(rest.x_m - 10.0) <= 0.3
@@ -122,6 +125,7 @@ def test_pass_succeeds_past_the_end_at_speed_then_holds():
     rig.give(path([[0, 0], [6, 0]], end="pass"))
     s = rig.until(lambda s: rig.last.state == "succeeded", 30.0)
     assert s.x_m > 6.0 and s.v_mps > 1.9                      # no slowing down
+    assert rig.paths[0].end == "pass"
     rest = rig.until(lambda s: s.v_mps == 0.0, 5.0)
     assert rest.watchdog_braking and rig.last.state == "succeeded"
 
@@ -267,3 +271,34 @@ def test_check_mission_and_the_fence():
     assert "kind" in check_mission(Mission(stamp_s=0.0, id="x", kind="fly"), WORLD)
     with pytest.raises(ConfigError, match="geofence_m"):
         build_node(geofence_m=[[0, 0], [1, 1]])
+
+
+def _straight_guidance(t_s: float, x0_m: float) -> GuidanceTrajectories:
+    """One selected guidance trajectory along y = 0.5 (beside the path) at 2 m/s."""
+    k = np.arange(121)
+    pos = np.stack([x0_m + 2.0 * 0.05 * k, np.full(121, 0.5)], axis=1)
+    return GuidanceTrajectories(stamp_s=t_s, dt_s=0.05, selected=0, ids=np.array([3]),
+                                costs=np.array([1.0]), positions_m=pos[None],
+                                velocities_mps=np.gradient(pos, 0.05, axis=0)[None])
+
+
+@pytest.mark.parametrize("end, x_m, method", [("stop", 20.0, "lmpcc"), ("stop", 10.0, "guidance"),
+                                              ("pass", 20.0, "guidance")])
+def test_the_mpcc_follows_the_path_itself_on_the_last_metres_of_a_stop(end, x_m, method):
+    """Guidance comes in beside the end point; the bridge would stop the robot there."""
+    mpcc = build_mpcc()
+    bus = Bus(through_codec=True)
+    ctx = BusContext(mpcc, bus)
+    assert mpcc.config.stop_approach_m == 8.0
+    bus.publish(keys.PATH_REFERENCE, ReferencePath(
+        stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0, waypoints_m=np.array([[0.0, 0.0],
+                                                                            [25.0, 0.0]]),
+        end=end))
+    bus.publish(keys.ROBOT_STATE, RobotState(0.0, x_m, 0.5, 0.0, 2.0))
+    bus.publish(keys.PEDS_PREDICTIONS, PedestrianPredictions(
+        stamp_s=0.0, dt_s=0.05, radius_m=0.3, ids=np.zeros(0, np.int64),
+        positions_m=np.zeros((0, 121, 2)), velocities_mps=np.zeros((0, 2)),
+        covariances_m2=np.zeros((0, 121, 2, 2))))
+    bus.publish(keys.GUIDANCE_TRAJECTORIES, _straight_guidance(0.0, x_m))
+    ctx.tick(0.0)
+    assert mpcc.diagnostics_extra()["method"] == method
