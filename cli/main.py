@@ -12,6 +12,9 @@ import sys
 COMMANDS = {
     "demo": ("cli.demo", "run the whole planner as four processes on one scenario"),
     "launch": ("cli.launch", "start the services a placement puts on this host"),
+    "go": ("cli.go", "give the robot a mission: a goal (--to X,Y) or a path (--path FILE)"),
+    "cancel": ("cli.cancel", "cancel the robot's mission: it brakes to rest and holds"),
+    "status": ("cli.status", "the robot's mission status and position"),
     "service": ("cli.service", "run one service in this process"),
     "router": ("cli.router", "run a Zenoh router (a Python session in router mode)"),
     "inject": ("cli.inject", "simulate a scenario's pedestrians, publish detections"),

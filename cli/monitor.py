@@ -3,14 +3,16 @@
 State (alive/gone) comes from the liveliness tokens `<ns>/alive/<service>`: a killed service is
 gone within milliseconds, a frozen one after its lease (1 s by default). Timing comes from
 `<ns>/diag/<service>` (about once a second): target and achieved rate, compute ms p50/p95/max,
-overruns, rejected messages, per-input age of the newest message.
+overruns, rejected messages, per-input age of the newest message. The robot's mission comes
+from `<ns>/mission/status` (the robot bridge's, every second and at every change).
 
     gmpcc monitor                    table refreshed every --period s (default 1)
     gmpcc monitor --json             one JSON snapshot per line, every --period s
     gmpcc monitor --once --json      one snapshot, then exit; waits up to --wait s (default 2.5)
                                      for a diagnostics message from every live service
 Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
-           "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...}}}}
+           "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...}}},
+           "mission": {"id", "state", "reason", "progress_m", "remaining_m", ...} or null}
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import sys
 import threading
 import time
 
+from cli.mission_tool import describe
 from common import codec, keys
 from common import messages as m
 from common.runtime.session import add_zenoh_arguments, open_session
@@ -46,11 +49,12 @@ class MonitorState:
         self.alive: dict[str, bool] = {}
         self.diag: dict[str, m.ServiceDiagnostics] = {}
         self.rejected_diag = 0
+        self.mission: m.MissionStatus | None = None
 
     def _service(self, full_key: str, prefix: str) -> str:
         return keys.split(self.namespace, full_key)[len(prefix) + 1:]
 
-    def update(self, alive_events, diag_items) -> None:
+    def update(self, alive_events, diag_items, mission_items=()) -> None:
         for key, alive, _t in alive_events:
             self.alive[self._service(key, keys.ALIVE_PREFIX)] = alive
         for key, payload, _t in diag_items:
@@ -60,6 +64,13 @@ class MonitorState:
                 self.rejected_diag += 1
                 continue
             self.diag[self._service(key, keys.DIAG_PREFIX)] = msg
+        for _key, payload, _t in mission_items:
+            try:
+                status = codec.decode(payload, expected=m.MissionStatus)
+            except codec.DecodeError:
+                continue
+            if status.state != "refused":   # a refusal answers a request, the mission goes on
+                self.mission = status
 
     def complete(self) -> bool:
         """True once every live service has sent diagnostics."""
@@ -82,7 +93,8 @@ class MonitorState:
                 "rejected": d.rejected if d else None,
                 "inputs": dict(d.inputs) if d else {},
             }
-        return {"services": services}
+        return {"services": services,
+                "mission": None if self.mission is None else codec.to_plain(self.mission)}
 
 
 def _fmt(value, spec: str) -> str:
@@ -108,6 +120,10 @@ def render_table(snapshot: dict) -> str:
             f"{_fmt(s['overruns'], 'd'):>6}{_fmt(s['rejected'], 'd'):>6}  {' '.join(ins)}")
     if len(rows) == 1:
         rows.append("(no service seen yet)")
+    mission = snapshot.get("mission")
+    if mission is not None:
+        rows.append("MISSION: " + describe(m.MissionStatus(**{
+            k: v for k, v in mission.items() if k != "type"})))
     return "\n".join(rows)
 
 
@@ -119,14 +135,15 @@ def run(args: argparse.Namespace) -> int:
     with open_session(args) as session:
         watch = LivelinessWatch(session, f"{args.ns}/{keys.ALIVE_PREFIX}/**")
         tap = Tap(session, f"{args.ns}/{keys.DIAG_PREFIX}/**")
+        missions = Tap(session, keys.key(args.ns, keys.MISSION_STATUS))
         try:
             if args.once:
                 deadline = time.monotonic() + args.wait
                 while not stop.is_set() and time.monotonic() < deadline:
-                    state.update(watch.changes(), tap.take(0.05))
+                    state.update(watch.changes(), tap.take(0.05), missions.take())
                     if state.complete():
                         break
-                state.update(watch.changes(), tap.take())
+                state.update(watch.changes(), tap.take(), missions.take())
                 print(json.dumps(state.snapshot()) if args.json else render_table(state.snapshot()))
                 return 0
             refreshes = 0
@@ -135,8 +152,9 @@ def run(args: argparse.Namespace) -> int:
             while not stop.is_set():
                 next_t += args.period
                 while not stop.is_set() and time.monotonic() < next_t:
-                    state.update(watch.changes(), tap.take(min(0.05, args.period)))
-                state.update(watch.changes(), tap.take())
+                    state.update(watch.changes(), tap.take(min(0.05, args.period)),
+                                 missions.take())
+                state.update(watch.changes(), tap.take(), missions.take())
                 snap = state.snapshot()
                 if args.json:
                     print(json.dumps(snap), flush=True)
@@ -148,5 +166,6 @@ def run(args: argparse.Namespace) -> int:
                     break
             return 0
         finally:
+            missions.close()
             tap.close()
             watch.close()
