@@ -1,5 +1,6 @@
-"""The robot bridge as a real process over Zenoh on loopback: watchdog stop, clipping, and
-malformed commands rejected, counted and never moving the robot.
+"""The robot bridge as a real process over Zenoh on loopback: watchdog stop, clipping (under a
+mission: without one the bridge holds the robot whatever is commanded), and malformed commands
+rejected, counted and never moving the robot.
 
 Timing: the bridge integrates its robot on its own wall clock, so physical checks (the braking
 deceleration, the lower bound "never brakes before the timeout") hold exactly whatever the load;
@@ -16,7 +17,8 @@ import pytest
 
 from common import codec, keys
 from common.config import RobotConfig
-from common.messages import ReferencePath, RobotState, ServiceDiagnostics, VelocityCommand
+from common.messages import (Mission, MissionStatus, ReferencePath, RobotState,
+                             ServiceDiagnostics, VelocityCommand)
 from common.runtime.client import Client
 from common.runtime.session import SessionOptions
 from tests.conftest import endpoint, wait_until
@@ -51,8 +53,22 @@ def _cmd(**kw) -> VelocityCommand:
     return VelocityCommand(**fields)
 
 
+def _give_mission(client) -> None:
+    """A long straight mission ('pass': no speed cap), repeated until the bridge answers."""
+    mission = Mission(stamp_s=time.time(), id="long", kind="path", end="pass",
+                      waypoints_m=np.array([[0.0, 0.0], [1000.0, 0.0]]))
+    give = client.publisher(keys.MISSION_GOAL)
+    statuses = client.subscribe(keys.MISSION_STATUS, MissionStatus)
+
+    def answered():
+        give(mission)
+        return [s for s in statuses.take(0.1) if s.request_id == "long" and s.state == "active"]
+    wait_until(answered, 10.0, 0.0, "the mission taken")
+
+
 def test_bridge_stops_the_robot_on_its_own_when_commands_stop(bridge):
     client, seen, more, _ = bridge
+    _give_mission(client)
     send = client.publisher(keys.ROBOT_CMD)
     # accelerate at the (clipped) limit with fresh commands until ~1.5 m/s
     deadline = time.monotonic() + 10.0

@@ -51,7 +51,7 @@ def test_monitor_once_json_shape(procs, ns):
         return snap if ok else None
 
     snap = wait_until(snapshot, 40, interval_s=0.2, message="both services in one snapshot")
-    assert set(snap) == {"services"}
+    assert set(snap) == {"services", "mission"} and snap["mission"] is None   # no robot bridge
     assert set(snap["services"]) == {"svc0", "svc1"}
     for i, (name, s) in enumerate(sorted(snap["services"].items())):
         assert set(s) == {"alive", "host", "pid", "target_hz", "rate_hz", "compute_ms",

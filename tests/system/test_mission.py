@@ -10,6 +10,7 @@ it. Every wait has a deadline; every process is stopped by PID.
 """
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import threading
@@ -186,6 +187,8 @@ def test_a_launch_without_a_mission_never_moves_the_robot(launch):
           f"{rec.robot.stamp_s - rec.states[0].stamp_s:.1f} s, all at rest at (0, 0)")
     out = launch.run("status", "--json")
     assert out.returncode == 0 and '"state": "idle"' in out.stdout, out
+    out = launch.run("monitor", "--once", "--json")
+    assert out.returncode == 0 and json.loads(out.stdout)["mission"]["state"] == "idle", out
 
 
 def test_go_to_a_goal_among_pedestrians_comes_to_rest_at_it(launch):
