@@ -125,8 +125,9 @@ def run(args: argparse.Namespace) -> int:
             if answer.state == "refused":
                 print(f"gmpcc go: refused: {answer.reason}", file=sys.stderr)
                 return EXIT_REFUSED
-            say(f"gmpcc go: {describe(answer)}")
-            final = answer
+            if args.wait:
+                say(f"gmpcc go: {describe(answer)}")
+            final = shown = answer
             while args.wait and final.state not in ENDED:
                 status = link.next_status(STATUS_LOST_S, stop, msg.id)
                 if status is None:
@@ -138,9 +139,12 @@ def run(args: argparse.Namespace) -> int:
                           file=sys.stderr)
                     return EXIT_NO_BRIDGE
                 final = status
-                if final.state not in ENDED:
+                if final.state not in ENDED and abs(final.progress_m - shown.progress_m) >= 0.05:
                     say(f"gmpcc go: {describe(final)}")
-            robot = link.robot_state(0.5) if args.wait else None
+                    shown = final
+            robot = None
+            if args.wait:   # where it stopped: the bridge holds it at rest once a mission ends
+                robot = link.wait_at_rest(3.0, after_s=final.stamp_s) or link.robot_state(0.5)
             if args.json:
                 print(as_json(final, robot))
             else:

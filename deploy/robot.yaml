@@ -17,6 +17,8 @@ services:
     rate_hz: 50
     listen: [tcp/10.213.0.1:7451, tcp/127.0.0.1:7451]
     config: ../services/robot_bridge/config.yaml
+    # the robot stands until `gmpcc go`; bound where missions may take it (a polygon, metres):
+    # options: {geofence_m: [[-5, -10], [50, -10], [50, 10], [-5, 10]]}
   mpcc:
     host: robot
     rate_hz: 20           # the control rate h = 0.05 s

@@ -230,7 +230,7 @@ class MissionCore:
             return [("mission_status", self._answers[req.id])]
         if req.kind == "cancel":             # answered with the status it leaves
             if self.active:
-                self._end(CANCELLED, "cancelled", now_s)
+                self._end(CANCELLED, f"by request {req.id}" if req.id else "by request", now_s)
             answer = self.status(now_s, req.id)
             if req.id:
                 self._remember(answer)

@@ -138,6 +138,7 @@ def test_cancel_brakes_to_rest_within_the_bound_and_a_new_goal_starts_from_there
     rig.tick()
     t_cancel, v0 = rig.states[-2].stamp_s, s.v_mps
     assert rig.answers("c1")[0].state == "cancelled" and rig.answers("c1")[0].id == "far"
+    assert rig.answers("c1")[0].reason == "by request c1"
     rest = rig.until(lambda s: s.v_mps == 0.0, 5.0)
     assert rest.stamp_s - t_cancel <= v0 / abs(ROBOT.brake_accel_mps2) + 2 * rig.period_s
     assert rig.run(1.0).x_m == rest.x_m                        # held
