@@ -115,6 +115,18 @@ class Launch:
         wait_until(fresh, 30.0, 0.05, "predictions reaching the MPCC")
         return p
 
+    def go_ahead(self, dx_m: float, name: str) -> tuple:
+        """On an empty road (an injector of no pedestrians), `gmpcc go --wait` dx_m straight
+        ahead of where the robot stands: (its start state, the injector, the go process, the
+        index of the next mission status)."""
+        _ready(self)
+        start = self.rec.robot
+        inject = self.inject("random-0")
+        n = len(self.rec.statuses)
+        go = self.start("go", "--to", f"{start.x_m + dx_m},{start.y_m}", "--wait", "--quiet",
+                        name=name)
+        return start, inject, go, n
+
     def check_alive(self) -> None:
         assert self.proc.poll() is None, self.procs.log(self.proc)
         assert self.rec.alive >= set(SERVICES), self.rec.alive
@@ -251,12 +263,8 @@ def test_no_progress_in_a_blocked_corridor_aborts_with_the_reason(launch):
 
 def test_cancel_brakes_to_rest_and_a_second_go_starts_from_there(launch):
     rec = launch.rec
-    _ready(launch)
-    x0, y0 = rec.robot.x_m, rec.robot.y_m
-    inject = launch.inject("random-0")
-    n = len(rec.statuses)
-    go = launch.start("go", "--to", f"{x0 + 20.0},{y0}", "--wait", "--quiet", name="go")
-    wait_until(lambda: rec.robot.v_mps >= 1.5 and rec.robot.x_m >= x0 + 3.0, 60.0, 0.02,
+    start, inject, go, n = launch.go_ahead(20.0, "go")
+    wait_until(lambda: rec.robot.v_mps >= 1.5 and rec.robot.x_m >= start.x_m + 3.0, 60.0, 0.02,
                "the robot driving at speed")
     out = launch.run("cancel")
     assert out.returncode == 0 and "cancelled" in out.stdout, (out.stdout, out.stderr)
@@ -288,12 +296,8 @@ def test_cancel_brakes_to_rest_and_a_second_go_starts_from_there(launch):
 def test_a_replaced_mission_is_followed_from_where_the_robot_is_and_a_refused_one_changes_nothing(
         launch):
     rec = launch.rec
-    _ready(launch)
-    x0, y0 = rec.robot.x_m, rec.robot.y_m
-    inject = launch.inject("random-0")
-    n = len(rec.statuses)
-    first = launch.start("go", "--to", f"{x0 + 25.0},{y0}", "--wait", "--quiet", name="go1")
-    wait_until(lambda: rec.robot.x_m >= x0 + 4.0, 60.0, 0.02, "the robot 4 m on")
+    start, inject, first, n = launch.go_ahead(25.0, "go1")
+    wait_until(lambda: rec.robot.x_m >= start.x_m + 4.0, 60.0, 0.02, "the robot 4 m on")
     here = rec.robot
     goal = (here.x_m + 8.0, here.y_m + 2.0)
     second = launch.start("go", "--to", f"{goal[0]},{goal[1]}", "--wait", "--quiet",
