@@ -161,7 +161,7 @@ def plan_services(method: str, scenario, world, *, placement: str = str(LOCAL_PL
                        else parse_pairs(configs, "--config", "SERVICE=FILE"))
     out_factories.update(factories if isinstance(factories, dict)
                          else parse_pairs(factories, "--factory", "SERVICE=MODULE:FUNCTION"))
-    options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario, world)}
+    options["robot_bridge"] = {**options.get("robot_bridge", {}), **bridge_options(scenario)}
     extra = overrides if isinstance(overrides, dict) else _overrides(list(overrides))
     for service, kv in extra.items():
         options.setdefault(service, {}).update(kv)

@@ -3,7 +3,8 @@
 State (alive/gone) comes from the liveliness tokens `<ns>/alive/<service>`: a killed service is
 gone within milliseconds, a frozen one after its lease (1 s by default). Timing comes from
 `<ns>/diag/<service>` (about once a second): target and achieved rate, compute ms p50/p95/max,
-overruns, rejected messages, per-input age of the newest message.
+overruns, rejected messages, per-input age of the newest message. The robot's mission comes
+from `<ns>/mission/status` (the robot bridge's, every second and at every change).
 
     gmpcc monitor                    table refreshed every --period s (default 1)
     gmpcc monitor --json             one JSON snapshot per line, every --period s
@@ -11,7 +12,8 @@ overruns, rejected messages, per-input age of the newest message.
                                      for a diagnostics message from every live service
 Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
            "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...},
-           "links": {ENDPOINT: IDENTITY or null}}}, "not_linked": [TEXT, ...]}
+           "links": {ENDPOINT: IDENTITY or null}}}, "not_linked": [TEXT, ...],
+           "mission": {"id", "state", "reason", "progress_m", "remaining_m", ...} or null}
 ("links" only for a service that connects to endpoints, "not_linked" only when one has no link)
 
 Links: a service's connect endpoints without a link (its diagnostics' links; with TLS a failed
@@ -26,6 +28,7 @@ import sys
 import time
 
 from cli.signals import stop_on_signals
+from cli.mission_tool import describe
 from common import codec, keys
 from common import messages as m
 from common.runtime.links import link_status, probe_reason
@@ -54,11 +57,12 @@ class MonitorState:
         self.rejected_diag = 0
         self.own_links: dict[str, str | None] = {}   # this monitor's connect endpoints
         self.own_reasons: dict[str, str] = {}        # why one of them has no link
+        self.mission: m.MissionStatus | None = None
 
     def _service(self, full_key: str, prefix: str) -> str:
         return keys.split(self.namespace, full_key)[len(prefix) + 1:]
 
-    def update(self, alive_events, diag_items) -> None:
+    def update(self, alive_events, diag_items, mission_items=()) -> None:
         for key, alive, _t in alive_events:
             self.alive[self._service(key, keys.ALIVE_PREFIX)] = alive
         for key, payload, _t in diag_items:
@@ -68,6 +72,13 @@ class MonitorState:
                 self.rejected_diag += 1
                 continue
             self.diag[self._service(key, keys.DIAG_PREFIX)] = msg
+        for _key, payload, _t in mission_items:
+            try:
+                status = codec.decode(payload, expected=m.MissionStatus)
+            except codec.DecodeError:
+                continue
+            if status.state != "refused":   # a refusal answers a request, the mission goes on
+                self.mission = status
 
     def complete(self) -> bool:
         """True once every live service has sent diagnostics."""
@@ -97,7 +108,8 @@ class MonitorState:
                       for ep, who in s.get("links", {}).items() if who is None]
         not_linked += [f"monitor -> {ep}: {self.own_reasons.get(ep, 'no link')}"
                        for ep, who in self.own_links.items() if who is None]
-        snap = {"services": services}
+        snap = {"services": services,
+                "mission": None if self.mission is None else codec.to_plain(self.mission)}
         if not_linked:
             snap["not_linked"] = not_linked
         return snap
@@ -127,6 +139,10 @@ def render_table(snapshot: dict) -> str:
     if len(rows) == 1:
         rows.append("(no service seen yet)")
     rows += [f"NOT LINKED {text}" for text in snapshot.get("not_linked", ())]
+    mission = snapshot.get("mission")
+    if mission is not None:
+        rows.append("MISSION: " + describe(m.MissionStatus(**{
+            k: v for k, v in mission.items() if k != "type"})))
     return "\n".join(rows)
 
 
@@ -145,14 +161,16 @@ def run(args: argparse.Namespace) -> int:
                     state.own_reasons.pop(ep, None)
                 elif ep not in state.own_reasons:   # one probe per loss, not one per refresh
                     state.own_reasons[ep] = probe_reason(ep, opts.identity)
+
+        missions = Tap(session, keys.key(args.ns, keys.MISSION_STATUS))
         try:
             if args.once:
                 deadline = time.monotonic() + args.wait
                 while not stop.is_set() and time.monotonic() < deadline:
-                    state.update(watch.changes(), tap.take(0.05))
+                    state.update(watch.changes(), tap.take(0.05), missions.take())
                     if state.complete():
                         break
-                state.update(watch.changes(), tap.take())
+                state.update(watch.changes(), tap.take(), missions.take())
                 own_links()
                 print(json.dumps(state.snapshot()) if args.json else render_table(state.snapshot()))
                 return 0
@@ -162,8 +180,9 @@ def run(args: argparse.Namespace) -> int:
             while not stop.is_set():
                 next_t += args.period
                 while not stop.is_set() and time.monotonic() < next_t:
-                    state.update(watch.changes(), tap.take(min(0.05, args.period)))
-                state.update(watch.changes(), tap.take())
+                    state.update(watch.changes(), tap.take(min(0.05, args.period)),
+                                 missions.take())
+                state.update(watch.changes(), tap.take(), missions.take())
                 own_links()
                 snap = state.snapshot()
                 if args.json:
@@ -176,5 +195,6 @@ def run(args: argparse.Namespace) -> int:
                     break
             return 0
         finally:
+            missions.close()
             tap.close()
             watch.close()

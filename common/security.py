@@ -27,15 +27,12 @@ DETECTOR = "detector"      # whoever publishes detections (a perception node, gm
 OPERATOR = "operator"      # whoever gives missions (gmpcc go, gmpcc cancel)
 OBSERVER = "observer"      # read-only tools (monitor, echo, hz, status)
 IDENTITIES = (*SERVICE_IDENTITIES, DETECTOR, OPERATOR, OBSERVER)
-# what the world of a demo or a test publishes as: the detections, and the mission's reference
-# path, which the bridge of a mission leaves to the program that starts it (publish_path false)
-HARNESS_IDENTITIES = (DETECTOR, "robot_bridge")
+# what the world of a demo or a test publishes as: the detections, and the mission it gives
+HARNESS_IDENTITIES = (DETECTOR, OPERATOR)
 
-# mission keys (given by the operator, the status by the bridge): placeholders until the
-# mission commands define them in common.keys
-MISSION_GOAL = "mission/goal"
-MISSION_CANCEL = "mission/cancel"
-MISSION_STATUS = "mission/status"
+# mission keys: given (and cancelled) by the operator, the status by the bridge
+MISSION_GOAL = keys.MISSION_GOAL
+MISSION_STATUS = keys.MISSION_STATUS
 
 # relative key -> the identities that may put or delete on it (nobody else may)
 WRITERS: dict[str, tuple[str, ...]] = {
@@ -47,7 +44,6 @@ WRITERS: dict[str, tuple[str, ...]] = {
     keys.PEDS_DETECTIONS: (DETECTOR,),
     keys.GUIDANCE_TRAJECTORIES: ("guidance",),
     MISSION_GOAL: (OPERATOR,),
-    MISSION_CANCEL: (OPERATOR,),
     MISSION_STATUS: ("robot_bridge",),
 }
 

@@ -6,16 +6,17 @@ guidance, or with guidance older than `guidance_max_age_s`, the core runs as LMP
 the diagnostics (`method`). Predictions are re-sampled to the MPCC's own time by their stamps;
 stale, lost or never received predictions (the predictor publishes only while its detector feed
 is live) cap the speed (`unknown_speed_mps`; `predictions_required`). A failed solve publishes the
-braking command along the last feasible plan, never silence. Without a reference path the
-straight road of EXPERIMENTS.md ((0, 0) -> (25, 0), the world's road width and preferred speed)
-is used.
+braking command along the last feasible plan, never silence. Without a reference path (no
+mission yet: the robot bridge publishes one only while a mission is active) nothing is
+published: the robot has nowhere to go.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from common import keys
-from common.config import DEFAULT_ROAD_M, WorldConfig
+from common.config import WorldConfig
+from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
 from common.runtime.node import Input, Node, Output, TickContext
@@ -42,11 +43,9 @@ class MpccNode(Node):
         self.rate_hz = config.rate_hz
         self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.core = Mpcc(config, world)
-        self._default_path = ReferencePath(stamp_s=0.0, road_width_m=world.road_width_m,
-                                           v_ref_mps=world.v_ref_mps,
-                                           waypoints_m=np.array(DEFAULT_ROAD_M))
         self._extra: dict = {"method": "none", "status": "no-state"}
-        self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0}
+        self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0, "no_path": 0}
+        self._approach: tuple = (None, None)   # (path, its Polyline) of _stop_approach
 
     def tick(self, ctx: TickContext) -> None:
         self.counts["ticks"] += 1
@@ -55,14 +54,32 @@ class MpccNode(Node):
             self.counts["no_state"] += 1
             self._extra = {"method": "none", "status": "no-state"}
             return
-        path = ctx.latest("path") or self._default_path
-        result = self.core.step(state, ctx.latest("predictions"), path, ctx.latest("guidance"), ctx.now_s)
+        path = ctx.latest("path")
+        if path is None:
+            self.counts["no_path"] += 1
+            self._extra = {"method": "none", "status": "no-path"}
+            return
+        guidance = None if self._stop_approach(state, path) else ctx.latest("guidance")
+        result = self.core.step(state, ctx.latest("predictions"), path, guidance, ctx.now_s)
         ctx.publish("cmd", result.command)
         ctx.publish("plan", result.plan)
         self.counts["planned"] += 1
         if result.status.startswith("braking"):
             self.counts["braking"] += 1
         self._extra = result.extra
+
+    def _stop_approach(self, state: RobotState, path: ReferencePath) -> bool:
+        """Within `stop_approach_m` of the end of a path that ends with a stop."""
+        if path.end != "stop" or not self.config.stop_approach_m > 0:
+            return False
+        if path is not self._approach[0]:
+            try:
+                self._approach = (path, Polyline(path.waypoints_m))
+            except ValueError:   # a bad path: the core brakes on it
+                self._approach = (path, None)
+        ref = self._approach[1]
+        return ref is not None and (ref.length_m - ref.project(np.array([state.x_m, state.y_m]))
+                                    <= self.config.stop_approach_m)
 
     def diagnostics_extra(self) -> dict:
         keep = ("method", "status", "guidance_age_s", "predictions_age_s", "peds_unknown", "solve_ms",

@@ -229,7 +229,7 @@ class SplitRun:
     """One run of a scenario with the robot/laptop split (see the module docstring).
 
     `options` are per-service `--set` overrides on top of the placement's; the robot bridge also
-    gets `orchestration.mission.bridge_options(scenario)` (held at rest until the mission's path at t0).
+    gets `orchestration.mission.bridge_options(scenario)` (held at rest until the mission at t0).
     `link` shapes the robot-laptop link before anything starts; `link_method` and `link_ping`
     then say how it was shaped and what a ping measured on it.
     """
@@ -257,7 +257,7 @@ class SplitRun:
         specs = []
         for side, placement in (("robot", self.robot), ("laptop", self.laptop)):
             for name in placement.services:
-                extra = dict(bridge_options(self.scenario, self.world)) if name == "robot_bridge" else {}
+                extra = dict(bridge_options(self.scenario)) if name == "robot_bridge" else {}
                 extra.update(opts.get(name, {}))
                 specs.append(PlacedService(
                     name=name, listen=tuple(placement.services[name].listen), options=extra,
