@@ -23,6 +23,7 @@ import yaml
 
 from common import keys
 from common.config import RobotConfig
+from common.geometry import Polyline
 from common.messages import MissionStatus, RobotState, ServiceDiagnostics, VelocityCommand
 from common.placement import DEPLOY_DIR, LOCAL_PLACEMENT
 from common.runtime.client import Client
@@ -251,13 +252,22 @@ def test_no_progress_in_a_blocked_corridor_aborts_with_the_reason(launch):
     rest = wait_until(lambda: [s for s in rec.states if s.stamp_s >= aborted.stamp_s
                                and abs(s.v_mps) <= REST_MPS], 5.0, message="at rest")[0]
     assert rest.x_m < 33.0 - ROBOT.radius_m - 0.3                 # stopped short of him
-    # the last state 0.1 m (progress_min_m) behind: the no-progress timer ran from about there
-    behind = [s for s in rec.states if s.stamp_s <= aborted.stamp_s and s.x_m < rest.x_m - 0.1]
+    # the no-progress timer from outside: the last time the robot got 0.1 m (progress_min_m)
+    # further along the mission's path (from where it stood when taken) than the time before
+    taken = next(s for s in rec.statuses[n:] if s.state == "active")
+    at_start = next(s for s in rec.states if s.stamp_s >= taken.stamp_s - 1e-6)
+    path = Polyline(np.array([[at_start.x_m, at_start.y_m], [50.0, 0.0]]))
+    best_m, best_s = -math.inf, None
+    for st in rec.states:
+        s_m = path.project(np.array([st.x_m, st.y_m]))
+        if at_start.stamp_s <= st.stamp_s <= aborted.stamp_s and s_m > best_m + 0.1:
+            best_m, best_s = s_m, st.stamp_s
+    stuck_s = aborted.stamp_s - best_s
+    assert 10.0 - TICK_S <= stuck_s <= 10.0 + SLACK_S
     slowed = [s for s in rec.states if s.stamp_s <= aborted.stamp_s and s.v_mps > 0.1]
-    print(f"\nMISSION corridor: stopped at x = {rest.x_m:.2f} m; aborted "
-          f"{aborted.stamp_s - behind[-1].stamp_s:.1f} s after the last 0.1 m of progress, "
-          f"{aborted.stamp_s - slowed[-1].stamp_s:.1f} s after it slowed below 0.1 m/s "
-          f"({aborted.reason})")
+    print(f"\nMISSION corridor: stopped at x = {rest.x_m:.2f} m; aborted {stuck_s:.2f} s after "
+          f"its last 0.1 m of progress, {aborted.stamp_s - slowed[-1].stamp_s:.1f} s after it "
+          f"slowed below 0.1 m/s ({aborted.reason})")
     launch.check_alive()
 
 
