@@ -141,8 +141,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     At t0 and then every 1 / detection_rate_hz (a drift-free schedule, missed slots skipped) the
     scenario run `seed`'s pedestrians are detected (`PedestrianSet.detect(t - t0)`, noise per
     the scenario) and published on peds/detections, stamped t; the mission at t0 and again
-    every `path_period_s` (the same id: the bridge answers a repeat and changes nothing). Robot states are judged by a `RunObserver` as they arrive. The
-    mission ends at success, at a state past the time limit, `grace_s` after the time limit in
+    every `path_period_s` (the same id: the bridge answers a repeat and changes nothing).
+    Robot states are judged by a `RunObserver` as they arrive. The mission ends at success, at a state past the time limit, `grace_s` after the time limit in
     wall time (no states: judged a timeout), or when `stop_event` is set. `on_step(t - t0)` is
     called every slot (fault injection), `on_start(ready_s)` once at t0; `plan_every` > 0
     keeps every N-th MpccPlan (plots).

@@ -42,12 +42,12 @@ class RobotBridgeConfig:
     road_width_m: float | None = bounded(None, 0.1, 100.0)
     v_ref_mps: float | None = bounded(None, 0.0, 20.0)
     # missions (services/robot_bridge/mission.py): without an active one the robot is held at rest
-    goal_tolerance_m: float = bounded(0.3, 0.01, 10.0)       # 'stop' succeeds at rest this close to the end
-    stop_decel_mps2: float = bounded(1.0, 0.1, 3.0)          # 'stop': speed <= sqrt(2 a d) to the end
+    goal_tolerance_m: float = bounded(0.3, 0.01, 10.0)     # 'stop': at rest this close to the end
+    stop_decel_mps2: float = bounded(1.0, 0.1, 3.0)        # 'stop': speed <= sqrt(2 a d) to the end
     mission_time_limit_s: float = bounded(600.0, 1.0, 86400.0)   # of a mission that gives none
-    no_progress_s: float = bounded(10.0, 0.0, 3600.0)        # abort when stalled this long (0: never)
-    progress_min_m: float = bounded(0.1, 0.0, 10.0)          # the progress that resets that timer
-    # abort when the planner's commands are missing, or of one of fault_statuses, this long (0: never)
+    no_progress_s: float = bounded(10.0, 0.0, 3600.0)      # abort when stalled this long (0: never)
+    progress_min_m: float = bounded(0.1, 0.0, 10.0)        # the progress that resets that timer
+    # abort when the planner's commands are missing, or of a fault status, this long (0: never)
     fault_s: float = bounded(5.0, 0.0, 3600.0)
     fault_statuses: tuple[str, ...] = ("braking:internal-error", "braking:bad-state",
                                        "braking:bad-path")

@@ -40,7 +40,7 @@ from services.robot_bridge.config import RobotBridgeConfig
 
 IDLE, ACTIVE, SUCCEEDED, ABORTED, CANCELLED, REFUSED = (
     "idle", "active", "succeeded", "aborted", "cancelled", "refused")
-REST_SPEED_MPS = 0.02      # "at rest" for the end of a mission (a measured speed is never exactly 0)
+REST_SPEED_MPS = 0.02      # "at rest" at the end of a mission (a measured speed is never 0)
 FENCE_STEP_M = 0.25        # the path is checked against the geofence at points this far apart
 MAX_ID_CHARS = 128
 _REMEMBERED = 64           # answers kept for requests that are repeated
