@@ -141,10 +141,11 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     At t0 and then every 1 / detection_rate_hz (a drift-free schedule, missed slots skipped) the
     scenario run `seed`'s pedestrians are detected (`PedestrianSet.detect(t - t0)`, noise per
     the scenario) and published on peds/detections, stamped t; the mission at t0 and again
-    every `path_period_s` (the same id: the bridge answers a repeat and changes nothing). Robot states are judged by a `RunObserver` as they arrive. The
-    mission ends at success, at a state past the time limit, `grace_s` after the time limit in
-    wall time (no states: judged a timeout), when `stop_event` is set or when `on_step` returns
-    true (both judged interrupted).
+    every `path_period_s` (the same id: the bridge answers a repeat and changes nothing).
+    Robot states are judged by a `RunObserver` as they arrive. The mission ends at success, at
+    a state past the time limit, `grace_s` after the time limit in wall time (no states: judged
+    a timeout), when `stop_event` is set or when `on_step` returns true (both judged
+    interrupted).
 
     Hooks: `on_step(t - t0)` is called at every wake-up (fault injection, reading other
     streams); `on_start(ready_s)` once at t0; `extra_detections(t - t0, stamp_s, robot_xy_m)`
