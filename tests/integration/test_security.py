@@ -16,13 +16,15 @@ import json
 import os
 import stat
 import subprocess
+import time
 
+import numpy as np
 import pytest
 
 from common import certs as certs_mod
 from common import keys
 from common.config import ConfigError
-from common.messages import PedestrianPredictions, RobotState
+from common.messages import Mission, PedestrianPredictions, RobotState
 from common.runtime.client import Client
 from common.runtime.session import SessionOptions, open_session
 from common.runtime.tap import LivelinessWatch, Tap
@@ -56,12 +58,24 @@ def mesh(certs, tmp_path_factory):
     specs, _me = loopback_plan(MESH, certs=certs, rates_hz={"mpcc": 20})
     group = ServiceGroup(specs, ns, tmp_path_factory.mktemp("mesh-logs"))
     with group:
-        with Client(group.client_options(), ns) as observer:
+        with Client(group.client_options(), ns) as observer, \
+                Client(group.client_options(identity="operator"), ns) as operator:
             states = observer.subscribe(keys.ROBOT_STATE, RobotState)
-            # the MPCC drives: the robot moves under the MPCC's commands before any attack
-            wait_until(lambda: group.check_running() or any(s.v_mps > 0.1 for s in states.take()),
-                       90, message="the MPCC driving the robot")
+            give_mission = operator.publisher(keys.MISSION_GOAL)
+            mission = long_mission()
+
+            def driving() -> bool:
+                give_mission(mission)   # repeated until taken: the bridge answers a repeat
+                return group.check_running() or any(s.v_mps > 0.1 for s in states.take(0.1))
+            # the MPCC drives on a mission: the robot moves under its commands before any attack
+            wait_until(driving, 90, message="the MPCC driving the robot")
         yield group
+
+
+def long_mission() -> Mission:
+    """A mission along x far beyond any test's reach (the bridge holds the robot without one)."""
+    return Mission(stamp_s=time.time(), id=f"long-{time.time():.3f}", kind="path",
+                   waypoints_m=np.array([[0.0, 0.0], [1000.0, 0.0]]), end="pass")
 
 
 def options(group: ServiceGroup, identity: Identity | None, plain: bool = False) -> SessionOptions:

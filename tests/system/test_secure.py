@@ -66,6 +66,9 @@ class Launched:
         eps = [a for ep in self.placement.listen_endpoints() for a in ("-e", ep)]
         self.inject = procs.start("inject", "--scenario", "headon-2", "--duration", "120",
                                   "--ns", self.placement.namespace, *eps, *extra, name="inject")
+        # the robot moves only on a mission: a long one along the road, given as the operator
+        self.go = procs.start("go", "--to", "1000,0", "--end", "pass", "--ns",
+                              self.placement.namespace, *eps, *extra, name="go")
 
     def options(self, identity: Identity | None, plain: bool = False) -> SessionOptions:
         eps = self.placement.listen_endpoints()
