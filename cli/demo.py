@@ -71,6 +71,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plans-every", type=int, default=10, metavar="N",
                    help="--plot: draw every N-th MPCC plan (0: none; default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="only the summary")
+    p.add_argument("--record", metavar="FILE.mcap",
+                   help="record every message of the run into an MCAP file (as gmpcc record)")
+    p.add_argument("--view", nargs="?", const=8765, type=int, default=None, metavar="PORT",
+                   help="serve the live scene and timing to Foxglove (as gmpcc view; default "
+                        "port 8765)")
     p.add_argument("--secure", action="store_true",
                    help="TLS only, each service proving its identity under the access rules "
                         "(docs/security.md), with certificates made in a temporary folder")
@@ -247,6 +252,8 @@ def run(args: argparse.Namespace) -> int:
         world, plan = mission_setup(args, scenario)
         if not args.detection_rate > 0:
             raise ConfigError("--detection-rate", "must be positive")
+        if args.record and not Path(args.record).resolve().parent.is_dir():
+            raise ConfigError("--record", f"no folder for {args.record}")
     except ConfigError as exc:
         print(f"gmpcc demo: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -276,6 +283,7 @@ def run(args: argparse.Namespace) -> int:
         # this process is the world: the detections, and the path the bridge leaves to it
         with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
                             namespace, HARNESS_IDENTITIES) as link:
+            recorder = _record_loop(link, namespace, args, say)
             try:
                 group.start()
                 say("gmpcc demo: pids " + ", ".join(f"{n} {p}" for n, p in group.pids.items())
@@ -283,6 +291,8 @@ def run(args: argparse.Namespace) -> int:
                 mission = _mission(group, link, scenario, args, world, stop, say)
             finally:
                 codes = group.stop()
+                if recorder is not None:
+                    recorder.stop()
         bad_exit = {n: c for n, c in codes.items() if c not in (0, None, -signal.SIGTERM)}
         if bad_exit:
             say(f"gmpcc demo: services exited with {bad_exit}")
@@ -328,6 +338,25 @@ def demo_certs(log_dir: Path) -> str:
 
     make_certs(log_dir / "certs", IDENTITIES, days=1, force=True)   # the run's own folder
     return str(log_dir / "certs")
+
+
+def _record_loop(link, namespace, args, say):
+    """The recorder and live viewer of --record / --view, listening from the demo's own session
+    in a thread (None without either)."""
+    if not args.record and args.view is None:
+        return None
+    from record.loop import RecordLoop
+
+    sinks = []
+    if args.record:
+        from record.mcap_log import McapSink
+        sinks.append(McapSink(args.record, namespace))
+        say(f"gmpcc demo: recording into {args.record}")
+    if args.view is not None:
+        from record.live import FoxgloveSink
+        sinks.append(FoxgloveSink(port=args.view))
+        say(f"gmpcc demo: Foxglove viewer on ws://127.0.0.1:{sinks[-1].port} (docs/view.md)")
+    return RecordLoop(link, sinks).start()
 
 
 def _mission(group, link, scenario, args, world, stop, say):

@@ -26,6 +26,9 @@ COMMANDS = {
     "hz": ("cli.hz", "print the message rate on a key"),
     "bench": ("cli.bench", "benchmarks: lockstep runs (default), transport, solver"),
     "plot": ("cli.plot", "draw recorded runs and the guidance state-time view"),
+    "record": ("cli.record", "record what goes over Zenoh into an MCAP file"),
+    "replay": ("cli.replay", "republish a recording's messages with their timing"),
+    "view": ("cli.view", "a Foxglove WebSocket server with the live scene and timing"),
 }
 
 

@@ -1,7 +1,7 @@
 """The import graph, read statically (every import anywhere in a file, relative ones resolved):
 
-- layers point down only: common/ -> services/ -> sim/ -> orchestration/ -> cli/ (a module
-  imports its own layer or lower ones), and the robot bridge imports nothing above common/;
+- layers point down only: common/ -> services/ -> sim/ -> orchestration/ -> record/ -> cli/
+  (a module imports its own layer or lower ones), and the robot bridge imports nothing above common/;
 - no two modules import each other in a circle, directly or through others;
 - transport stays out of the algorithms: zenoh is imported only under common/runtime/, and the
   algorithm cores (every module of services/<name>/ but its node.py) reach neither zenoh nor
@@ -13,7 +13,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 # the layers, bottom first: a module may import from its own layer and the ones before it
-LAYERS = ("common", "services", "sim", "orchestration", "cli")
+LAYERS = ("common", "services", "sim", "orchestration", "record", "cli")
 PACKAGES = LAYERS
 TRANSPORT = ("zenoh", "msgpack")
 
