@@ -43,6 +43,11 @@ def run(args: argparse.Namespace) -> int:
 
     stop, _restore = stop_on_signals()
     with Client(args, args.ns) as client:
+        # what goes out before a link is up reaches nobody
+        if not client.wait_linked(10.0):
+            print("gmpcc replay: no link to " + ", ".join(
+                ep for ep, who in client.links().items() if who is None), file=sys.stderr)
+            return 2
         publishers: dict = {}
 
         def publish(rel, msg):

@@ -153,7 +153,7 @@ def read_recording(path: str | Path) -> Recording:
         raise RecordingError(f"{path}: cannot open: {exc.strerror}") from None
     with f:
         try:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)   # a flipped byte is refused too
             meta = {r.name: dict(r.metadata) for r in reader.iter_metadata()}
             out = []
             for schema, channel, msg in reader.iter_messages(log_time_order=True):

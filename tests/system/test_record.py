@@ -3,17 +3,29 @@
 refused with a clear error."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
+import time
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from cli.demo import plan_services
 from common import codec, keys
+from common.config import WorldConfig
+from common.runtime.client import Client
+from orchestration.diagnostics import DiagCollector
+from orchestration.mission import wait_ready
+from orchestration.processes import ServiceGroup, loopback_plan, stop_processes
 from record.mcap_log import RAW_ENCODING, RecordingError, read_recording
 from record.scene import SCENE_TOPIC, TIMING_PREFIX
-from tests.conftest import ROOT, gmpcc_cmd
+from sim.judge import RunObserver
+from sim.metrics import SUCCESS
+from sim.scenarios import load_scenario
+from tests.conftest import ROOT, gmpcc_cmd, unique_ns
 
 SERVICES = ("robot_bridge", "predictor", "guidance", "mpcc")
 # message rates of the demo (deploy/local.yaml, the demo's detections, the mission repeat)
@@ -112,3 +124,73 @@ def test_other_schema_version_named(tmp_path):
     with pytest.raises(RecordingError, match="schema version 2 of 'mpcc.plan', this build "
                                              "speaks version 3"):
         read_recording(path)
+
+
+def _side(values) -> float:
+    """+1 left, -1 right: the sign of the largest lateral excursion."""
+    values = np.asarray(values, float)
+    return float(np.sign(values[np.argmax(np.abs(values))]))
+
+
+def _selected_side(trajectories) -> float:
+    """The side the guidance selected most often (sign of the selected trajectory's mean y)."""
+    signs = [np.sign(np.mean(g.positions_m[g.selected, :, 1])) for g in trajectories
+             if 0 <= g.selected < g.count]
+    return float(np.sign(np.sum(signs)))
+
+
+def test_replay_detections_and_mission_into_fresh_launch(recorded, tmp_path):
+    """The recorded run's detections and mission replayed into four fresh service processes:
+    the mission ends the same way and the guidance passes on the same side."""
+    path, doc = recorded
+    rec = read_recording(path)
+    assert doc["outcome"] == "success" and not doc["collided"]
+    t0_rec = codec.decode(rec.on(keys.MISSION_GOAL)[0].data).stamp_s
+    rec_states = [codec.decode(x.data) for x in rec.on(keys.ROBOT_STATE)]
+    rec_side = _side([s.y_m for s in rec_states if s.stamp_s >= t0_rec])
+    rec_guidance = _selected_side(codec.decode(x.data) for x in rec.on(keys.GUIDANCE_TRAJECTORIES))
+    assert rec_side != 0 and rec_guidance == rec_side
+
+    scenario = load_scenario("headon-2")
+    world = dataclasses.replace(WorldConfig(), road_width_m=scenario.road_width_m)
+    plan = plan_services("guidance", scenario, world)
+    specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
+                              options=plan["options"], factories=plan["factories"])
+    ns = unique_ns("replay")
+    with ServiceGroup(specs, ns, tmp_path) as group, \
+            Client(group.client_options(listen=(me,)), ns) as link:
+        states = link.subscribe(keys.ROBOT_STATE)
+        goals = link.subscribe(keys.MISSION_GOAL)
+        status = link.subscribe(keys.MISSION_STATUS)
+        guidance = link.subscribe(keys.GUIDANCE_TRAJECTORIES)
+        wait_ready(group, link, DiagCollector(), timeout_s=120.0)
+        cmd = gmpcc_cmd("replay", path, "--only", "peds/detections,mission/goal", "--ns", ns,
+                        *[a for ep in group.listen_endpoints() for a in ("-e", ep)])
+        replay = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        try:
+            got_states, got_guidance, final = [], [], None
+            goal = None
+            deadline = time.monotonic() + scenario.time_limit_s + 40.0
+            while time.monotonic() < deadline and final is None:
+                got_states += states.take(0.1)
+                got_guidance += guidance.take()
+                goal = goal or next(iter(goals.take()), None)
+                for st in status.take():
+                    if goal is not None and st.id == goal.id and st.state in (
+                            "succeeded", "aborted", "cancelled"):
+                        final = st
+            replay.wait(timeout=scenario.time_limit_s + 20.0)
+        finally:
+            stop_processes({"replay": replay})
+            replay.stderr.close()
+    assert goal is not None and goal.id.startswith(codec.decode(
+        rec.on(keys.MISSION_GOAL)[0].data).id + "~replay-")
+    assert goal.stamp_s > t0_rec                     # moved to the replay's time
+    assert final is not None and final.state == "succeeded", final
+    observer = RunObserver(scenario.instantiate(0), scenario.waypoints_m, goal.stamp_s,
+                           scenario.time_limit_s, world)
+    for s in sorted(got_states, key=lambda s: s.stamp_s):
+        observer.add_state(s)
+    assert observer.outcome == SUCCESS and observer.collision_checks == 0
+    assert _side([s.y_m for s in got_states if s.stamp_s >= goal.stamp_s]) == rec_side
+    assert _selected_side(got_guidance) == rec_guidance
