@@ -3,6 +3,7 @@
     gmpcc plot results.json [--out PNG]                   task duration and compute distributions
     gmpcc plot --run SCENARIO --seed N [--method M] [--out PNG]      one run, top view (Fig. 5)
     gmpcc plot --guidance --scenario NAME --seed N --time T [--out PNG]   guidance debug at time T
+    gmpcc plot --mcap FILE.mcap [--out PNG]      a recording: top view, state-time, compute time
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", metavar="SCENARIO", help="run this scenario (name or file) once and draw it")
     parser.add_argument("--guidance", action="store_true",
                         help="draw the guidance planner's state-time view at --time")
+    parser.add_argument("--mcap", metavar="FILE", help="draw a recording (gmpcc record)")
     parser.add_argument("--scenario", help="scenario of --guidance (name or file)")
     parser.add_argument("--seed", type=int, default=0, help="the run's seed")
     parser.add_argument("--method", default="lmpcc", help="method of --run (lmpcc, guidance, orca)")
@@ -32,12 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    modes = sum([bool(args.results), bool(args.run), bool(args.guidance)])
+    modes = sum([bool(args.results), bool(args.run), bool(args.guidance), bool(args.mcap)])
     if modes != 1:
-        print("gmpcc plot: give exactly one of RESULTS.json, --run SCENARIO or --guidance",
-              file=sys.stderr)
+        print("gmpcc plot: give exactly one of RESULTS.json, --run SCENARIO, --guidance or "
+              "--mcap FILE", file=sys.stderr)
         return 2
     try:
+        if args.mcap:
+            return _plot_mcap(args)
         if args.results:
             return _plot_results(args)
         if args.run:
@@ -61,6 +65,21 @@ def _plot_results(args) -> int:
         print(f"gmpcc plot: error: {path} is not a gmpcc bench JSON (no 'results')", file=sys.stderr)
         return 2
     out = plot_bench(doc, args.out or path.with_suffix(".png"))
+    print(out)
+    return 0
+
+
+def _plot_mcap(args) -> int:
+    from record.mcap_log import RecordingError, read_recording
+    from record.plots import plot_recording
+
+    try:
+        rec = read_recording(args.mcap)
+    except RecordingError as exc:
+        print(f"gmpcc plot: error: {exc}", file=sys.stderr)
+        return 2
+    out = plot_recording(rec, args.out or Path(args.mcap).with_suffix(".png"),
+                         every=args.plans_every or 10)
     print(out)
     return 0
 

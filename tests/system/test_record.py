@@ -194,3 +194,16 @@ def test_replay_detections_and_mission_into_fresh_launch(recorded, tmp_path):
     assert observer.outcome == SUCCESS and observer.collision_checks == 0
     assert _side([s.y_m for s in got_states if s.stamp_s >= goal.stamp_s]) == rec_side
     assert _selected_side(got_guidance) == rec_guidance
+
+
+def test_plot_mcap_draws_the_recording(recorded, tmp_path):
+    out = tmp_path / "rec.png"
+    done = subprocess.run(gmpcc_cmd("plot", "--mcap", recorded[0], "--out", out), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 50_000
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + bytes(100))
+    done = subprocess.run(gmpcc_cmd("plot", "--mcap", bad), cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2 and "not a readable MCAP" in done.stderr
