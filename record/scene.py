@@ -60,8 +60,10 @@ def _pose(x=0.0, y=0.0, z=0.0, yaw=0.0) -> dict:
 
 
 def _line(points_xyz, colour, thickness_m: float) -> dict:
+    # millimetres are enough for a picture and keep the JSON (most of a recording) short
+    pts = np.round(np.asarray(points_xyz, dtype=float), 3).tolist()
     return {"type": 0, "pose": _pose(), "thickness": thickness_m, "scale_invariant": False,
-            "points": [{"x": float(p[0]), "y": float(p[1]), "z": float(p[2])} for p in points_xyz],
+            "points": [{"x": x, "y": y, "z": z} for x, y, z in pts],
             "color": _colour(colour), "colors": [], "indices": []}
 
 
