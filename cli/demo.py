@@ -354,7 +354,12 @@ def _record_loop(link, namespace, args, say):
         say(f"gmpcc demo: recording into {args.record}")
     if args.view is not None:
         from record.live import FoxgloveSink
-        sinks.append(FoxgloveSink(port=args.view))
+        try:
+            sinks.append(FoxgloveSink(port=args.view))
+        except Exception as exc:  # noqa: BLE001 - the SDK missing, or the port taken
+            for sink in sinks:
+                sink.close()
+            raise ConfigError("--view", str(exc)) from None
         say(f"gmpcc demo: Foxglove viewer on ws://127.0.0.1:{sinks[-1].port} (docs/view.md)")
     return RecordLoop(link, sinks).start()
 

@@ -37,6 +37,21 @@ def _publish_tick(pub_plan, pub_state, pub_diag, k: int) -> None:
                                 rejected=0))
 
 
+def _frames(ws, pubs, done, what, timeout_s: float = 30.0):
+    """The server's frames until `done()`, publishing a tick before each wait (what goes out
+    before the viewer's link is up is lost); fails with `what()` at the deadline."""
+    deadline = time.monotonic() + timeout_s
+    k = 0
+    while not done():
+        assert time.monotonic() < deadline, what()
+        _publish_tick(*pubs, k)
+        k += 1
+        try:
+            yield ws.recv(timeout=0.1)
+        except TimeoutError:
+            continue
+
+
 def test_foxglove_client_sees_scene_and_timing(ns, tmp_path):
     me = endpoint()
     err = open(tmp_path / "view.err", "w")
@@ -52,16 +67,8 @@ def test_foxglove_client_sees_scene_and_timing(ns, tmp_path):
             with websockets_sync.connect(f"ws://127.0.0.1:{port}",
                                          subprotocols=SUBPROTOCOLS) as ws:
                 channels: dict[str, dict] = {}
-                deadline = time.monotonic() + 30.0
-                k = 0
-                while not {"/scene", "/timing/mpcc"} <= set(channels):
-                    assert time.monotonic() < deadline, f"advertised only {sorted(channels)}"
-                    _publish_tick(*pubs, k)
-                    k += 1
-                    try:
-                        frame = ws.recv(timeout=0.1)
-                    except TimeoutError:
-                        continue
+                for frame in _frames(ws, pubs, lambda: {"/scene", "/timing/mpcc"} <= set(
+                        channels), lambda: f"advertised only {sorted(channels)}"):
                     if isinstance(frame, str):
                         doc = json.loads(frame)
                         if doc.get("op") == "advertise":
@@ -73,15 +80,8 @@ def test_foxglove_client_sees_scene_and_timing(ns, tmp_path):
                 ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                     {"id": sid, "channelId": channels[t]["id"]} for sid, t in subs.items()]}))
                 got: dict[str, list] = {"/scene": [], "/timing/mpcc": []}
-                deadline = time.monotonic() + 30.0
-                while not all(got.values()):
-                    assert time.monotonic() < deadline, {t: len(v) for t, v in got.items()}
-                    _publish_tick(*pubs, k)
-                    k += 1
-                    try:
-                        frame = ws.recv(timeout=0.1)
-                    except TimeoutError:
-                        continue
+                for frame in _frames(ws, pubs, lambda: all(got.values()),
+                                     lambda: {t: len(v) for t, v in got.items()}):
                     if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
                         sid, _t_ns = struct.unpack_from("<IQ", frame, 1)
                         got[subs[sid]].append(json.loads(frame[13:]))
