@@ -1,7 +1,8 @@
 """The import graph, read statically (every import anywhere in a file, relative ones resolved):
 
 - layers point down only: common/ -> services/ -> sim/ -> orchestration/ -> record/ -> cli/
-  (a module imports its own layer or lower ones), and the robot bridge imports nothing above common/;
+  (a module imports its own layer or lower ones), and the robot bridge imports nothing above
+  common/;
 - no two modules import each other in a circle, directly or through others;
 - transport stays out of the algorithms: zenoh is imported only under common/runtime/, and the
   algorithm cores (every module of services/<name>/ but its node.py) reach neither zenoh nor
