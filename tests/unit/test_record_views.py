@@ -78,3 +78,39 @@ def test_saved_layout_names_the_channels():
     assert SCENE_TOPIC in text
     for s in ("robot_bridge", "predictor", "guidance", "mpcc"):
         assert f"{TIMING_PREFIX}{s}.compute_ms_p95" in text
+
+
+def _to_sdk(fm, name: str, value):
+    """Build the Foxglove SDK's message objects from a scene document (keyword arguments: a
+    field name the SDK does not know fails)."""
+    classes = {"deletions": fm.SceneEntityDeletion, "entities": fm.SceneEntity,
+               "timestamp": fm.Timestamp, "lifetime": fm.Duration, "metadata": fm.KeyValuePair,
+               "arrows": fm.ArrowPrimitive, "cubes": fm.CubePrimitive,
+               "spheres": fm.SpherePrimitive, "cylinders": fm.CylinderPrimitive,
+               "lines": fm.LinePrimitive, "triangles": fm.TriangleListPrimitive,
+               "texts": fm.TextPrimitive, "models": fm.ModelPrimitive, "pose": fm.Pose,
+               "position": fm.Vector3, "orientation": fm.Quaternion, "size": fm.Vector3,
+               "color": fm.Color, "colors": fm.Color, "points": fm.Point3}
+    if isinstance(value, list):
+        return [_to_sdk(fm, name, v) for v in value]
+    if isinstance(value, dict):
+        return classes[name](**{k: _to_sdk(fm, k, v) for k, v in value.items()})
+    return value
+
+
+def test_scene_document_fits_the_sdk_schema():
+    fm = pytest.importorskip("foxglove.messages")
+    b = SceneBuilder()
+    b.add(keys.ROBOT_STATE, m.RobotState(stamp_s=1.0, x_m=1.0, y_m=0.5, heading_rad=0.1,
+                                         v_mps=1.0))
+    (_t, _s, _js, doc), = b.add(keys.MPCC_PLAN, _plan(1.0))
+    doc = json.loads(json.dumps(doc))
+    for d in doc["deletions"]:       # enums are ints in JSON, the SDK's own types in Python
+        assert d["type"] == int(fm.SceneEntityDeletionType.All)
+        d["type"] = fm.SceneEntityDeletionType.All
+    for e in doc["entities"]:
+        for ln in e["lines"]:
+            assert ln["type"] == int(fm.LinePrimitiveLineType.LineStrip)
+            ln["type"] = fm.LinePrimitiveLineType.LineStrip
+    update = fm.SceneUpdate(**{k: _to_sdk(fm, k, v) for k, v in doc.items()})
+    assert len(update.encode()) > 100
