@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from common import messages as m
+from common.config import RobotConfig, WorldConfig
 from common.geometry import road_edges
 
 SCENE_TOPIC = "/scene"
@@ -91,8 +92,10 @@ class SceneBuilder:
     """Keeps the newest message of each kind; `add(rel_key, msg)` returns the views to log now:
     [(topic, schema name, JSON schema bytes, document)]."""
 
-    def __init__(self, robot_radius_m: float = 0.325):
+    def __init__(self, robot_radius_m: float = RobotConfig().radius_m,
+                 pedestrian_radius_m: float = WorldConfig().pedestrian_radius_m):
         self.robot_radius_m = robot_radius_m
+        self.pedestrian_radius_m = pedestrian_radius_m   # detections carry no radius
         self.state: m.RobotState | None = None
         self.path: m.ReferencePath | None = None
         self.predictions: m.PedestrianPredictions | None = None
@@ -154,7 +157,7 @@ class SceneBuilder:
             for i in range(len(d.ids)):
                 x, y = d.positions_m[i]
                 ents.append(_entity(now, f"ped/{int(d.ids[i])}/{i}", cylinders=[
-                    _cylinder(x, y, 0.3, 0.15, PED)],
+                    _cylinder(x, y, self.pedestrian_radius_m, 0.15, PED)],
                     texts=[_text(x, y, 0.6, f"ped {int(d.ids[i])}")]))
         g = self.guidance
         if g is not None:
