@@ -1,12 +1,27 @@
 """Configuration of the robot bridge (defaults in `config.yaml` next to this file)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.config import ConfigError, bounded, choice, load_layered
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("config.yaml")
+
+
+@dataclass(frozen=True)
+class Ros2DriverConfig:
+    """`driver: ros2`: a velocity-controlled ROS 2 base (services/robot_bridge/ros2_driver.py).
+    Topics are relative to `namespace` unless they start with '/'."""
+
+    namespace: str = ""                  # e.g. "a200_0000" for a Clearpath robot on Jazzy
+    cmd_vel_topic: str = "cmd_vel"       # velocity set-points (v, omega) out
+    cmd_vel_stamped: bool = True         # geometry_msgs/TwistStamped; false: plain Twist
+    cmd_vel_frame_id: str = "base_link"  # header.frame_id of the stamped set-points
+    odom_topic: str = "odom"             # nav_msgs/Odometry in (platform/odom/filtered on Clearpath)
+    odom_frame_id: str = "odom"          # the frame the robot and the pedestrians are in
+    odom_max_age_s: float = bounded(0.2, 0.01, 10.0)   # older odometry: stop the base
+    odom_wait_s: float = bounded(30.0, 0.1, 600.0)     # at start: wait this long for odometry
 
 
 @dataclass(frozen=True)
@@ -21,7 +36,8 @@ class RobotBridgeConfig:
 
     rate_hz: float = bounded(50.0, 1.0, 1000.0)             # robot/state publication and control
     max_substep_s: float = bounded(0.005, 1e-4, 0.05)       # integration sub-step of the sim robot
-    driver: str = choice("sim", ("sim",))                   # the robot driven (build_node picks it)
+    driver: str = choice("sim", ("sim", "ros2"))            # the robot driven (build_node picks it)
+    ros2: Ros2DriverConfig = field(default_factory=Ros2DriverConfig)   # driver: ros2
     # watchdog: brake when no valid command arrived for cmd_timeout_s, or the newest one's own
     # valid_for_s has run out (whichever is sooner)
     cmd_timeout_s: float = bounded(0.25, 0.01, 10.0)

@@ -2,7 +2,16 @@
 # world (EXPERIMENTS.md: v in [0, 3] m/s, a in [-2, 2] m/s^2, omega in [-1, 1] rad/s, braking -3 m/s^2).
 rate_hz: 50                 # robot/state publication and control update [Hz]
 max_substep_s: 0.005        # integration sub-step of the simulated robot [s]
-driver: sim                 # sim: the simulated second-order unicycle
+driver: sim                 # sim: the simulated second-order unicycle; ros2: a ROS 2 base (below)
+ros2:                       # driver: ros2 (pip install -e '.[ros2]'; README "On a ROS 2 robot")
+  namespace: ""             # topics below are relative to it unless they start with /
+  cmd_vel_topic: cmd_vel    # the plan's velocity set-point (v, omega) out
+  cmd_vel_stamped: true     # geometry_msgs/TwistStamped; false: plain geometry_msgs/Twist
+  cmd_vel_frame_id: base_link
+  odom_topic: odom          # nav_msgs/Odometry in; the robot starts where it says
+  odom_frame_id: odom       # the frame of the robot, the missions and the pedestrians
+  odom_max_age_s: 0.2       # odometry older than this: the base is stopped [s]
+  odom_wait_s: 30           # at start, wait this long for the first odometry [s]
 cmd_timeout_s: 0.25         # brake to rest when no valid command arrived for this long [s]
 check_stamps: true          # also expire a command at stamp_s + valid_for_s + stamp_tolerance_s
 stamp_tolerance_s: 0.1      # allowed clock offset between the sender and us [s]

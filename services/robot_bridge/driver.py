@@ -38,6 +38,10 @@ class Driver(ABC):
     def v_mps(self) -> float:
         """Current forward speed [m/s] (the watchdog brakes until it is zero)."""
 
+    def diagnostics(self) -> dict:
+        """Driver figures for the bridge's diagnostics (numbers or short text)."""
+        return {}
+
     def close(self) -> None:
         """Stop the robot and release the hardware."""
 

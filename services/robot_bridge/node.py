@@ -138,7 +138,8 @@ class RobotBridgeNode(Node):
                 "cmd_rejected_codec": self.cmd_rejected_codec, "cmd_invalid": self.cmd_invalid,
                 "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
                 "watchdog_activations": self.watchdog_activations, "cmd_held": self.cmd_held,
-                "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics()}
+                "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics(),
+                **self.driver.diagnostics()}
 
     def close(self) -> None:
         self.driver.close()
@@ -150,6 +151,9 @@ def make_driver(config: RobotBridgeConfig, world: WorldConfig) -> Driver:
         return SimDriver(SimulatedRobot(world.robot, config.start_x_m, config.start_y_m,
                                         config.start_heading_rad, config.start_v_mps,
                                         max_substep_s=config.max_substep_s))
+    if config.driver == "ros2":
+        from services.robot_bridge.ros2_driver import Ros2Driver
+        return Ros2Driver(config.ros2, world.robot)
     raise AssertionError(config.driver)   # the config's choice() admits no other
 
 
