@@ -21,6 +21,8 @@ SERVICES: dict[str, str] = {
     "predictor": "services.predictor.node",
     "guidance": "services.guidance.node",
     "mpcc": "services.mpcc.node",
+    # ROS 2 <-> Zenoh: pedestrians, goals, plans, markers, diagnostics (the 'ros2' extra)
+    "ros2_gateway": "services.ros2_gateway.node",
 }
 
 # The services each method runs, in tick order (robot bridge first), in the lockstep simulation

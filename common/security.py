@@ -22,7 +22,8 @@ from pathlib import Path
 from common import keys
 
 # the services (each its own identity) and the identities of the tools
-SERVICE_IDENTITIES = ("robot_bridge", "predictor", "guidance", "mpcc")
+# (ros2_gateway: the ROS 2 gateway, pedestrians and goals from ROS 2; README "On a ROS 2 robot")
+SERVICE_IDENTITIES = ("robot_bridge", "predictor", "guidance", "mpcc", "ros2_gateway")
 DETECTOR = "detector"      # whoever publishes detections (a perception node, gmpcc inject)
 OPERATOR = "operator"      # whoever gives missions (gmpcc go, gmpcc cancel)
 OBSERVER = "observer"      # read-only tools (monitor, echo, hz, status)
@@ -41,9 +42,9 @@ WRITERS: dict[str, tuple[str, ...]] = {
     keys.ROBOT_STATE: ("robot_bridge",),
     keys.PATH_REFERENCE: ("robot_bridge",),
     keys.PEDS_PREDICTIONS: ("predictor",),
-    keys.PEDS_DETECTIONS: (DETECTOR,),
+    keys.PEDS_DETECTIONS: (DETECTOR, "ros2_gateway"),
     keys.GUIDANCE_TRAJECTORIES: ("guidance",),
-    MISSION_GOAL: (OPERATOR,),
+    MISSION_GOAL: (OPERATOR, "ros2_gateway"),
     MISSION_STATUS: ("robot_bridge",),
 }
 

@@ -161,6 +161,9 @@ def build_node(config_path: str | None = None, world: WorldConfig | None = None,
                driver: Driver | None = None, **overrides) -> RobotBridgeNode:
     """The robot bridge from its config file (default: the package's config.yaml) with
     `overrides` of top-level fields (start_x_m=..., geofence_m=[[x, y], ...]), driving
-    `driver` (default: the one the config names, built by `make_driver`)."""
+    `driver` (default: the one the config names, built by `make_driver`; a name, as a
+    placement's `options: {driver: ros2}` gives it, sets the config's field)."""
     world = world or WorldConfig()
+    if isinstance(driver, str):   # `driver: ros2` among a placement's options: the config field
+        overrides["driver"], driver = driver, None
     return RobotBridgeNode(load_config(config_path, **overrides), world, driver)
