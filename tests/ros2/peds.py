@@ -26,6 +26,7 @@ def main() -> int:
     p.add_argument("--rate", type=float, default=20.0)
     p.add_argument("--topic", default="pedestrians")
     p.add_argument("--log", default=None)
+    p.add_argument("--empty", action="store_true", help="an empty road: PoseArrays of nobody")
     args = p.parse_args()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -43,7 +44,7 @@ def main() -> int:
         msg.header.frame_id = "odom"
         sec = int(now)
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((now - sec) * 1e9)
-        for xy in peds.detect(now - t0):
+        for xy in ([] if args.empty else peds.detect(now - t0)):
             pose = Pose()
             pose.position.x, pose.position.y = float(xy[0]), float(xy[1])
             pose.orientation.w = 1.0
