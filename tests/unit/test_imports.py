@@ -3,6 +3,8 @@
 - layers point down only: common/ -> services/ -> sim/ -> orchestration/ -> cli/ (a module
   imports its own layer or lower ones), and the robot bridge imports nothing above common/;
 - no two modules import each other in a circle, directly or through others;
+- ROS 2 stays in one folder: rclpy and the ROS message packages are imported only under
+  common/ros2/ (the 'ros2' extra);
 - transport stays out of the algorithms: zenoh is imported only under common/runtime/, and the
   algorithm cores (every module of services/<name>/ but its node.py) reach neither zenoh nor
   msgpack, directly or through the modules they import."""
@@ -54,6 +56,18 @@ def test_zenoh_only_in_common_runtime():
                        if not name.startswith("common.runtime")
                        and any(i == "zenoh" or i.startswith("zenoh.") for i in imps))
     assert not offenders, f"zenoh imported outside common/runtime/: {offenders}"
+
+
+ROS2 = ("rclpy", "geometry_msgs", "nav_msgs", "visualization_msgs", "diagnostic_msgs",
+        "std_msgs", "builtin_interfaces")
+
+
+def test_rclpy_only_in_common_ros2():
+    offenders = sorted(f"{name} imports {i}" for name, imps in graph().items()
+                       if not name.startswith("common.ros2") for i in imps
+                       if i.split(".")[0] in ROS2)
+    assert not offenders, f"ROS 2 imported outside common/ros2/: {offenders}"
+    assert reaches(graph(), "common.ros2.base", ("rclpy",))   # the scan sees it
 
 
 def reaches(g: dict[str, set[str]], start: str, targets=TRANSPORT) -> list[str] | None:
