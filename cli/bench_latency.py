@@ -49,6 +49,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -61,6 +62,7 @@ import numpy as np
 from cli.demo import METHODS, add_mission_arguments, mission_setup, timing_table
 from cli.signals import stop_on_signals
 from common.config import ConfigError, WorldConfig
+from common.ros2 import Ros2Unavailable
 from common.stats import summary
 
 MARKER_ID_BASE = 900_000_000    # far from the detector's ids and the predictor's anonymous ids
@@ -89,6 +91,10 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str = "latency") -> Non
     parser.add_argument("--secure", action="store_true",
                         help="TLS only under the access rules (docs/security.md), certificates "
                              "made in a temporary folder")
+    parser.add_argument("--ros2", action="store_true",
+                        help="through ROS 2 (the ros2 extra): the robot bridge on a simulated "
+                             "ROS 2 base (driver: ros2), detections published on ROS 2 into the "
+                             "ROS 2 gateway; adds e2e_cmd_vel, detection -> first cmd_vel")
 
 
 def _stats_ms(samples_s: list[float]) -> dict:
@@ -106,6 +112,7 @@ class Trial:
     t_guid: float | None = None
     t_cmd: float | None = None
     t_cmd_guid: float | None = None
+    t_cmd_vel: float | None = None    # --ros2: the first cmd_vel on ROS 2 at or after t_cmd
 
     def complete(self, with_guidance: bool) -> bool:
         return self.t_cmd is not None and (not with_guidance or self.t_cmd_guid is not None)
@@ -169,6 +176,10 @@ class LatencyTracker:
             g = [t for t in self.trials if t.t_cmd_guid is not None]
             out["predictions_to_guidance"] = _stats_ms([t.t_guid - t.t_pred for t in g])
             out["e2e_via_guidance"] = _stats_ms([t.t_cmd_guid - t.t_det for t in g])
+        v = [t for t in done if t.t_cmd_vel is not None]
+        if v:
+            out["e2e_cmd_vel"] = _stats_ms([t.t_cmd_vel - t.t_det for t in v])
+            out["cmd_to_cmd_vel"] = _stats_ms([t.t_cmd_vel - t.t_cmd for t in v])
         return out
 
 
@@ -188,7 +199,7 @@ def _decoded(tap, msg_type: type) -> tuple[list, int]:
 
 def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             warmup_s: float, world: WorldConfig, ready_timeout_s: float,
-            stop_event: threading.Event, with_guidance: bool) -> dict:
+            stop_event: threading.Event, with_guidance: bool, ros=None) -> dict:
     """Run the mission with markers and return {latency_ms, services, ...} (see module doc)."""
     from common import keys
     from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions,
@@ -210,7 +221,8 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
             return None
         if robot_xy_m is not None:
             marks["robot_xy_m"] = robot_xy_m
-        marker_id = MARKER_ID_BASE + marks["count"]
+        # over ROS 2 marker i is the tracked person of the gateway's i-th tracked topic
+        marker_id = (0 if ros is not None else MARKER_ID_BASE) + marks["count"]
         tracker.start(Trial(marker_id, stamp_s))
         marks["count"] += 1
         marks["next_t_s"] = t_s + interval_s + rng.uniform(0.0, mpcc_period_s)
@@ -245,7 +257,14 @@ def measure(group, link, scenario, seed: int, *, trials: int, interval_s: float,
     # reading late does not bias the figures)
     mission = run_mission(group, link, scenario, seed, world=world,
                           ready_timeout_s=ready_timeout_s, stop_event=stop_event,
-                          on_step=arrivals, extra_detections=marker, poll_s=0.01)
+                          on_step=arrivals, extra_detections=marker, poll_s=0.01,
+                          with_ids=ros is None, publish_detections=None if ros is None else
+                          (lambda d: ros.publish_detections(d.stamp_s, d.ids, d.positions_m)))
+    if ros is not None:
+        time.sleep(0.1)   # the last commands' way to the base
+        for tr in tracker.trials:
+            if tr.t_cmd is not None:
+                tr.t_cmd_vel = ros.first_cmd_after(tr.t_cmd)
     return {
         "latency_ms": tracker.results(),
         "trials": marks["count"], "completed": sum(t.t_cmd is not None for t in tracker.trials),
@@ -263,8 +282,16 @@ def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path,
     from orchestration.processes import ServiceGroup, fresh_namespace, loopback_plan
 
     namespace = fresh_namespace("lat")
-    specs, me = loopback_plan(plan["names"], rates_hz=plan["rates_hz"], configs=plan["configs"],
-                              options=plan["options"], factories=plan["factories"],
+    names, options, ros = list(plan["names"]), dict(plan["options"]), None
+    if args.ros2:
+        from common.ros2.bench import BenchRos   # Ros2Unavailable names the extra
+        topics = [f"gmpcc_bench/marker_{i}" for i in range(args.trials)]
+        names.append("ros2_gateway")
+        options["robot_bridge"] = {**options.get("robot_bridge", {}), "driver": "ros2"}
+        options["ros2_gateway"] = {"tracked_topics": topics}
+        ros = BenchRos(topics, *scenario.start_pose())
+    specs, me = loopback_plan(names, rates_hz=plan["rates_hz"], configs=plan["configs"],
+                              options=options, factories=plan["factories"],
                               world=args.world, certs=certs)
     group = ServiceGroup(specs, namespace, log_dir)
     with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
@@ -274,9 +301,11 @@ def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path,
             res = measure(group, link, scenario, args.seed, trials=args.trials,
                           interval_s=args.interval, warmup_s=args.warmup, world=world,
                           ready_timeout_s=args.ready_timeout, stop_event=stop,
-                          with_guidance="guidance" in plan["names"])
+                          with_guidance="guidance" in plan["names"], ros=ros)
         finally:
             group.stop()
+            if ros is not None:
+                ros.close()
     res["namespace"] = namespace
     return res
 
@@ -311,7 +340,13 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
             base, reference_path=[(0.0, 0.0), (PATH_LENGTH_M, 0.0)],
             time_limit_s=min(3600.0, args.warmup + args.trials * (args.interval + 0.1) + 60.0))
         world, plan = mission_setup(args, scenario)
-    except ConfigError as exc:
+        if args.ros2 and args.secure:
+            raise ConfigError("--ros2", "not with --secure")
+        if args.ros2:
+            from common.ros2 import require
+            require()
+            os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    except (ConfigError, Ros2Unavailable) as exc:
         print(f"gmpcc bench latency: {exc}", file=sys.stderr)
         return 2
 
@@ -363,7 +398,7 @@ def run(args: argparse.Namespace, kind: str = "latency") -> int:
                            "launches (each launch has its own phase between the services' tick "
                            "schedules); see cli/bench_latency.py"),
             "method": args.method, "scenario": base.name, "seed": args.seed,
-            "secure": bool(args.secure),
+            "secure": bool(args.secure), "ros2": bool(args.ros2),
             "interval_s": args.interval, "launches": len(launches),
             "rates_hz": {n: s["target_hz"] for n, s in services.items()},
             "latency_ms": lat, "trials": trials, "completed": completed, "lost": lost,

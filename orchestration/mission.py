@@ -134,6 +134,7 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
                 extra_detections: Callable[[float, float, np.ndarray | None],
                                            tuple[np.ndarray, np.ndarray] | None] | None = None,
                 poll_s: float | None = None,
+                publish_detections: Callable[[PedestrianDetections], None] | None = None,
                 stop_event: threading.Event | None = None,
                 tolerate_exits: Iterable[str] = ()) -> MissionResult:
     """Wait until the group is ready, start the mission at t0 and observe it to its end.
@@ -152,7 +153,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     at each detection slot may return (ids, positions_m) added to that message (the latency
     bench's markers; `robot_xy_m` is the last judged robot position, None before the first).
     The loop wakes at the detection slots, and with `poll_s` [s] at least that often in
-    between. `plan_every` > 0 keeps every N-th MpccPlan (plots).
+    between. `plan_every` > 0 keeps every N-th MpccPlan (plots). `publish_detections` sends
+    the detections another way than peds/detections (`bench latency --ros2`: over ROS 2).
     A service that exits during the mission raises OrchestraError, unless it is named in
     `tolerate_exits` (fault tests that kill one on purpose); its figures then end with it.
     """
@@ -163,7 +165,7 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
     diag_inbox = link.subscribe(f"{keys.DIAG_PREFIX}/**", ServiceDiagnostics)
     states_inbox = link.subscribe(keys.ROBOT_STATE, RobotState)
     plans_inbox = link.subscribe(keys.MPCC_PLAN, MpccPlan) if plan_every > 0 else None
-    publish_det = link.publisher(keys.PEDS_DETECTIONS)
+    publish_det = publish_detections or link.publisher(keys.PEDS_DETECTIONS)
     publish_mission = link.publisher(keys.MISSION_GOAL)
     ready_s = wait_ready(group, link, diag, timeout_s=ready_timeout_s, ready_inputs=ready_inputs,
                          watch=watch, diag_inbox=diag_inbox, stop_event=stop_event)
