@@ -2,7 +2,7 @@
 
     gmpcc bench latency [--method guidance|lmpcc] [--scenario random-8] [--seed 0]
                         [--launches 3] [--trials 50] [--interval 0.3] [--rates SERVICE=HZ,...]
-                        [--json PATH]
+                        [--json PATH] [--secure | --ros2]
 
 Starts the services as `gmpcc demo` does (separate processes, Zenoh peers on loopback, a fresh
 namespace), starts a mission on the scenario (its pedestrians detected at 20 Hz, the reference
@@ -39,6 +39,14 @@ tick schedule and the stream it reads, fixed from its process's start: within on
 hardly varies, between launches it can be anywhere in one period. The services are therefore
 started `--launches` times afresh and the trials pooled; `per_launch` in the JSON keeps each
 launch's own figures.
+
+With `--ros2` (the ros2 extra) the same runs through ROS 2: the robot bridge drives a
+simulated ROS 2 base in this process (`driver: ros2`; cmd_vel / odom, common/ros2/bench.py),
+the ROS 2 gateway runs beside the services, and the detections go out on ROS 2 (the scenario's
+pedestrians as a PoseArray, untracked; marker i as a PoseStamped on the gateway's i-th tracked
+topic, so that its id is i). `e2e_cmd_vel` = t_cmd_vel - t_det, t_cmd_vel the first cmd_vel
+the base receives at or after t_cmd (the bridge sends the command at its next 50 Hz tick);
+`cmd_to_cmd_vel` = t_cmd_vel - t_cmd.
 
 A trial not complete within 2 s is counted in `lost`. Reports p50, p95, mean, min, max [ms] of
 each, the services' timing table, and with --json the document (format gmpcc-bench-latency-1).

@@ -92,23 +92,27 @@ class RosGateway:
                 return
             self._untracked.append((pos, stamp_s(msg.header.stamp), time.time()))
 
-    def _on_tracked(self, i: int, msg) -> None:
-        p = msg.pose.position
+    def _xy(self, pose_stamped) -> np.ndarray | None:
+        """The position of a PoseStamped, counted; None (and rejected) if not finite."""
+        p = pose_stamped.pose.position
         with self.ros.lock:
             self.received += 1
-            if not _finite(p.x, p.y):
-                self.rejected += 1
-                return
-            self._tracked[i] = (np.array([p.x, p.y]), stamp_s(msg.header.stamp), time.time())
+            if _finite(p.x, p.y):
+                return np.array([p.x, p.y])
+            self.rejected += 1
+            return None
+
+    def _on_tracked(self, i: int, msg) -> None:
+        xy = self._xy(msg)
+        if xy is not None:
+            with self.ros.lock:
+                self._tracked[i] = (xy, stamp_s(msg.header.stamp), time.time())
 
     def _on_goal(self, msg) -> None:
-        p = msg.pose.position
-        with self.ros.lock:
-            self.received += 1
-            if not _finite(p.x, p.y):
-                self.rejected += 1
-                return
-            self._requests.append(("goal", np.array([p.x, p.y])))
+        xy = self._xy(msg)
+        if xy is not None:
+            with self.ros.lock:
+                self._requests.append(("goal", xy))
 
     def _on_path(self, msg) -> None:
         wp = np.array([[q.pose.position.x, q.pose.position.y] for q in msg.poses],

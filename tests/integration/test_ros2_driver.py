@@ -81,6 +81,10 @@ def run_for(d, seconds: float, v: float = 1.0, omega: float = 0.1) -> None:
         time.sleep(0.02)
 
 
+def until_moving(d) -> None:
+    wait_until(lambda: (run_for(d, 0.1), d.read(0).v_mps > 0.5)[1], 15.0, 0.0, "motion")
+
+
 def test_wrong_type_on_odom_is_a_clear_error(base):
     base("--odom-type", "twist")
     with pytest.raises(RuntimeError, match=r"/odom carries geometry_msgs/msg/Twist, expected "
@@ -104,7 +108,7 @@ def test_plain_twist_with_cmd_vel_stamped_false(base):
     b = base("--twist")
     d = driver(cmd_vel_stamped=False)
     try:
-        wait_until(lambda: (run_for(d, 0.2), d.read(0).v_mps > 0.5)[1], 15.0, 0.0, "motion")
+        until_moving(d)
         assert d.type_errors == []
         assert b.cmds()
     finally:
@@ -115,7 +119,7 @@ def test_non_finite_odometry_is_rejected_and_stops_the_base(base):
     b = base()
     d = driver()
     try:
-        wait_until(lambda: (run_for(d, 0.1), d.read(0).v_mps > 0.5)[1], 15.0, 0.0, "motion")
+        until_moving(d)
         t_bad = time.time()
         b.send_signal(signal.SIGUSR2)
         wait_until(lambda: (run_for(d, 0.05), d.stop_reason)[1], 5.0, 0.0, "the stop")
