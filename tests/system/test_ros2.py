@@ -299,3 +299,20 @@ def test_mpcc_killed_the_base_gets_zero_velocity_within_the_watchdog_bound(ros):
     ramp = [c["v"] for c in ros.cmds() if t_kill + CMD_TIMEOUT_S - 0.05 <= c["t"] <= t_zero]
     assert all(b <= a + 1e-9 for a, b in zip(ramp, ramp[1:]))
     assert len(ramp) > 3
+
+
+def test_bench_latency_ros2_detection_to_cmd_vel(tmp_path):
+    """`gmpcc bench latency --ros2`, small: every completed trial has its cmd_vel."""
+    out_json = tmp_path / "lat.json"
+    env = ros_env(101 + os.getpid() % 50)
+    p = subprocess.run([sys.executable, "-m", "cli", "bench", "latency", "--ros2", "--launches",
+                        "1", "--trials", "8", "--json", str(out_json)], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    doc = json.loads(out_json.read_text())
+    assert doc["ros2"] is True
+    lat = doc["latency_ms"]
+    assert lat["e2e_cmd_vel"]["count"] >= 6
+    assert lat["e2e_cmd_vel"]["p50"] >= lat["e2e"]["p50"]
+    _report("bench latency --ros2", e2e_cmd_vel_p50=lat["e2e_cmd_vel"]["p50"],
+            e2e_p50=lat["e2e"]["p50"])
