@@ -24,6 +24,7 @@ class Odom:
     omega_radps: float
     stamp_s: float          # the message's header stamp
     received_s: float       # wall clock at arrival
+    frame_id: str = ""      # the message's header.frame_id
 
 
 class RosBase:
@@ -54,7 +55,8 @@ class RosBase:
                 self.odom_rejected += 1
                 return
             self.odom = Odom(p.position.x, p.position.y, yaw_of(p.orientation), tw.linear.x,
-                             tw.angular.z, stamp_s(msg.header.stamp), time.time())
+                             tw.angular.z, stamp_s(msg.header.stamp), time.time(),
+                             msg.header.frame_id)
 
     def latest(self) -> Odom | None:
         with self.ros.lock:

@@ -13,7 +13,8 @@ when the bridge allows it (-3 m/s^2) or the robot's a_min, a_hi its a_max; when 
 brakes, the request is 0 and the base gets decreasing set-points down to zero. Odometry older
 than `odom_max_age_s` (or none, or only non-finite messages, which are counted and dropped):
 the base is sent zero and the diagnostics say why (`driver_stop_reason`). Nothing non-finite is
-ever published. ROS 2 itself is behind common/ros2/ (rclpy imported there only).
+ever published. Odometry whose header.frame_id is not `odom_frame_id` (the frame missions and
+pedestrians are in) is named in `driver_error`. ROS 2 itself is behind common/ros2/ (rclpy imported there only).
 """
 from __future__ import annotations
 
@@ -87,6 +88,10 @@ class Ros2Driver(Driver):
         if now_s >= self._next_type_check_s:
             self._next_type_check_s = now_s + 1.0
             errors = self.base.type_errors()
+            frame = self.odom.frame_id
+            if frame and frame != self.config.odom_frame_id:
+                errors.append(f"odometry in frame {frame!r}, expected "
+                              f"{self.config.odom_frame_id!r} (odom_frame_id)")
             if errors and errors != self.type_errors:
                 log.error("wrong message type: %s", "; ".join(errors))
             self.type_errors = errors

@@ -115,6 +115,16 @@ def test_plain_twist_with_cmd_vel_stamped_false(base):
         d.close()
 
 
+def test_odometry_in_another_frame_is_named(base):
+    base()
+    d = driver(odom_frame_id="map")
+    try:
+        wait_until(lambda: (run_for(d, 0.2), d.type_errors)[1], 10.0, 0.0, "the frame error")
+        assert "odometry in frame 'odom', expected 'map'" in d.diagnostics()["driver_error"]
+    finally:
+        d.close()
+
+
 def test_non_finite_odometry_is_rejected_and_stops_the_base(base):
     b = base()
     d = driver()
