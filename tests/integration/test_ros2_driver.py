@@ -73,6 +73,19 @@ def driver(**cfg):
     return Ros2Driver(Ros2DriverConfig(**cfg), RobotConfig())
 
 
+@pytest.fixture
+def drivers():
+    """`driver(**cfg)`, each closed (zero sent, rclpy shut down) after the test."""
+    made = []
+
+    def make(**cfg):
+        made.append(driver(**cfg))
+        return made[-1]
+    yield make
+    for d in made:
+        d.close()
+
+
 def run_for(d, seconds: float, v: float = 1.0, omega: float = 0.1) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -92,71 +105,56 @@ def test_wrong_type_on_odom_is_a_clear_error(base):
         driver(odom_wait_s=10.0)
 
 
-def test_wrong_type_on_cmd_vel_is_a_clear_error(base):
+def test_wrong_type_on_cmd_vel_is_a_clear_error(base, drivers):
     b = base("--twist")   # the base takes plain Twist; the driver sends TwistStamped
-    d = driver()
-    try:
-        wait_until(lambda: (run_for(d, 0.2), d.type_errors)[1], 15.0, 0.0, "the type error")
-        assert "/cmd_vel carries geometry_msgs/msg/Twist, expected geometry_msgs/msg/TwistStamped" \
-            in d.diagnostics()["driver_error"]
-        assert b.cmds() == []   # DDS never matched the two
-    finally:
-        d.close()
+    d = drivers()
+    wait_until(lambda: (run_for(d, 0.2), d.type_errors)[1], 15.0, 0.0, "the type error")
+    assert "/cmd_vel carries geometry_msgs/msg/Twist, expected geometry_msgs/msg/TwistStamped" \
+        in d.diagnostics()["driver_error"]
+    assert b.cmds() == []   # DDS never matched the two
 
 
-def test_plain_twist_with_cmd_vel_stamped_false(base):
+def test_plain_twist_with_cmd_vel_stamped_false(base, drivers):
     b = base("--twist")
-    d = driver(cmd_vel_stamped=False)
-    try:
-        until_moving(d)
-        assert d.type_errors == []
-        assert b.cmds()
-    finally:
-        d.close()
+    d = drivers(cmd_vel_stamped=False)
+    until_moving(d)
+    assert d.type_errors == []
+    assert b.cmds()
 
 
-def test_odometry_in_another_frame_is_named(base):
+def test_odometry_in_another_frame_is_named(base, drivers):
     base()
-    d = driver(odom_frame_id="map")
-    try:
-        wait_until(lambda: (run_for(d, 0.2), d.type_errors)[1], 10.0, 0.0, "the frame error")
-        assert "odometry in frame 'odom', expected 'map'" in d.diagnostics()["driver_error"]
-    finally:
-        d.close()
+    d = drivers(odom_frame_id="map")
+    wait_until(lambda: (run_for(d, 0.2), d.type_errors)[1], 10.0, 0.0, "the frame error")
+    assert "odometry in frame 'odom', expected 'map'" in d.diagnostics()["driver_error"]
 
 
-def test_non_finite_odometry_is_rejected_and_stops_the_base(base):
+def test_non_finite_odometry_is_rejected_and_stops_the_base(base, drivers):
     b = base()
-    d = driver()
-    try:
-        until_moving(d)
-        t_bad = time.time()
-        b.send_signal(signal.SIGUSR2)
-        wait_until(lambda: (run_for(d, 0.05), d.stop_reason)[1], 5.0, 0.0, "the stop")
-        run_for(d, 0.3)
-        assert d.base.odom_rejected > 0
-        assert "odometry" in d.diagnostics()["driver_stop_reason"]
-        late = [c for c in b.cmds() if c["t"] > time.time() - 0.2]
-        assert late and all(c["v"] == 0.0 and c["w"] == 0.0 for c in late)
-        assert all(math.isfinite(c["v"]) and math.isfinite(c["w"]) for c in b.cmds())
-        assert math.isfinite(d.read(0).x_m)
-        assert time.time() - t_bad < 5.0
-    finally:
-        d.close()
+    d = drivers()
+    until_moving(d)
+    t_bad = time.time()
+    b.send_signal(signal.SIGUSR2)
+    wait_until(lambda: (run_for(d, 0.05), d.stop_reason)[1], 5.0, 0.0, "the stop")
+    run_for(d, 0.3)
+    assert d.base.odom_rejected > 0
+    assert "odometry" in d.diagnostics()["driver_stop_reason"]
+    late = [c for c in b.cmds() if c["t"] > time.time() - 0.2]
+    assert late and all(c["v"] == 0.0 and c["w"] == 0.0 for c in late)
+    assert all(math.isfinite(c["v"]) and math.isfinite(c["w"]) for c in b.cmds())
+    assert math.isfinite(d.read(0).x_m)
+    assert time.time() - t_bad < 5.0
 
 
-def test_a_non_finite_request_goes_out_as_zero(base):
+def test_a_non_finite_request_goes_out_as_zero(base, drivers):
     b = base()
-    d = driver()
-    try:
-        run_for(d, 0.5)
-        t = time.time()
-        for _ in range(10):
-            d.update(time.time())
-            d.send(math.nan, math.inf, math.nan)
-            time.sleep(0.02)
-        wait_until(lambda: len([c for c in b.cmds() if c["t"] > t]) >= 5, 5.0, 0.05, "commands")
-        late = [c for c in b.cmds() if c["t"] > t]
-        assert all(c["v"] == 0.0 and c["w"] == 0.0 for c in late)
-    finally:
-        d.close()
+    d = drivers()
+    run_for(d, 0.5)
+    t = time.time()
+    for _ in range(10):
+        d.update(time.time())
+        d.send(math.nan, math.inf, math.nan)
+        time.sleep(0.02)
+    wait_until(lambda: len([c for c in b.cmds() if c["t"] > t]) >= 5, 5.0, 0.05, "commands")
+    late = [c for c in b.cmds() if c["t"] > t]
+    assert all(c["v"] == 0.0 and c["w"] == 0.0 for c in late)
