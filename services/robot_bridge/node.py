@@ -138,7 +138,8 @@ class RobotBridgeNode(Node):
                 "cmd_rejected_codec": self.cmd_rejected_codec, "cmd_invalid": self.cmd_invalid,
                 "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
                 "watchdog_activations": self.watchdog_activations, "cmd_held": self.cmd_held,
-                "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics()}
+                "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics(),
+                **self.driver.diagnostics()}
 
     def close(self) -> None:
         self.driver.close()
@@ -150,6 +151,9 @@ def make_driver(config: RobotBridgeConfig, world: WorldConfig) -> Driver:
         return SimDriver(SimulatedRobot(world.robot, config.start_x_m, config.start_y_m,
                                         config.start_heading_rad, config.start_v_mps,
                                         max_substep_s=config.max_substep_s))
+    if config.driver == "ros2":
+        from services.robot_bridge.ros2_driver import Ros2Driver
+        return Ros2Driver(config.ros2, world.robot)
     raise AssertionError(config.driver)   # the config's choice() admits no other
 
 
@@ -157,6 +161,9 @@ def build_node(config_path: str | None = None, world: WorldConfig | None = None,
                driver: Driver | None = None, **overrides) -> RobotBridgeNode:
     """The robot bridge from its config file (default: the package's config.yaml) with
     `overrides` of top-level fields (start_x_m=..., geofence_m=[[x, y], ...]), driving
-    `driver` (default: the one the config names, built by `make_driver`)."""
+    `driver` (default: the one the config names, built by `make_driver`; a name, as a
+    placement's `options: {driver: ros2}` gives it, sets the config's field)."""
     world = world or WorldConfig()
+    if isinstance(driver, str):   # `driver: ros2` among a placement's options: the config field
+        overrides["driver"], driver = driver, None
     return RobotBridgeNode(load_config(config_path, **overrides), world, driver)
