@@ -40,7 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--json", action="store_true", help="JSON snapshots instead of a table")
     p.add_argument("--wait", type=float, default=2.5, metavar="S",
-                   help="with --once: longest wait for every live service's diagnostics, s")
+                   help="with --once: longest wait for every live service's diagnostics "
+                        "(and the mission status), s")
     p.add_argument("--period", type=float, default=1.0, metavar="S", help="refresh period, s")
     p.add_argument("--count", type=int, default=0, metavar="N",
                    help="stop after N refreshes (0: until Ctrl-C)")
@@ -81,8 +82,10 @@ class MonitorState:
                 self.mission = status
 
     def complete(self) -> bool:
-        """True once every live service has sent diagnostics."""
-        return bool(self.alive) and all(name in self.diag for name, a in self.alive.items() if a)
+        """True once every live service has sent diagnostics and, with a live robot bridge, its
+        mission status has come (both are published once a second)."""
+        return (bool(self.alive) and all(name in self.diag for name, a in self.alive.items() if a)
+                and (self.mission is not None or not self.alive.get("robot_bridge", False)))
 
     def snapshot(self) -> dict:
         services = {}
