@@ -14,7 +14,25 @@ from services.baselines.orca import Orca, OrcaConfig
 from services.baselines.pursuit import PursuitConfig, carrot_velocity, unicycle_command
 
 
-class OrcaNode(Node):
+class _ControllerNode(Node):
+    """A controller that, once it has the robot's state and the path, publishes one command a
+    tick, numbered in `seq`; subclasses give `command`."""
+
+    _seq = 0
+
+    def command(self, ctx, state: RobotState, path_msg: ReferencePath) -> VelocityCommand:
+        raise NotImplementedError
+
+    def tick(self, ctx) -> None:
+        state, path_msg = ctx.latest("state"), ctx.latest("path")
+        if state is None or path_msg is None:
+            return
+        cmd = self.command(ctx, state, path_msg)
+        self._seq += 1
+        ctx.publish("cmd", replace(cmd, seq=self._seq))
+
+
+class OrcaNode(_ControllerNode):
     """Method `orca`: inputs robot/state, peds/predictions, path/reference; output robot/cmd."""
 
     name = "orca"
@@ -32,16 +50,11 @@ class OrcaNode(Node):
         self.core.reset(seed)
         self._seq = 0
 
-    def tick(self, ctx) -> None:
-        state, path_msg = ctx.latest("state"), ctx.latest("path")
-        if state is None or path_msg is None:
-            return
-        cmd = self.core.step(state, ctx.latest("predictions"), path_msg, ctx.now_s)
-        self._seq += 1
-        ctx.publish("cmd", replace(cmd, seq=self._seq))
+    def command(self, ctx, state: RobotState, path_msg: ReferencePath) -> VelocityCommand:
+        return self.core.step(state, ctx.latest("predictions"), path_msg, ctx.now_s)
 
 
-class PursuitNode(Node):
+class PursuitNode(_ControllerNode):
     """Method `straight` (tests only): pure pursuit at the preferred speed, blind to pedestrians."""
 
     name = "straight"
@@ -60,14 +73,9 @@ class PursuitNode(Node):
         self._path: Polyline | None = None
         self._seq = 0
 
-    def tick(self, ctx) -> None:
-        state, path_msg = ctx.latest("state"), ctx.latest("path")
-        if state is None or path_msg is None:
-            return
+    def command(self, ctx, state: RobotState, path_msg: ReferencePath) -> VelocityCommand:
         if path_msg is not self._path_msg:
             self._path_msg, self._path = path_msg, Polyline(path_msg.waypoints_m)
         vel = carrot_velocity(state, self._path, self.config.lookahead_m, path_msg.v_ref_mps)
-        cmd = unicycle_command(state, vel, self.robot, self.config.heading_gain_per_s,
-                               self.config.speed_gain_per_s, ctx.now_s, 5.0 / self.rate_hz)
-        self._seq += 1
-        ctx.publish("cmd", replace(cmd, seq=self._seq))
+        return unicycle_command(state, vel, self.robot, self.config.heading_gain_per_s,
+                                self.config.speed_gain_per_s, ctx.now_s, 5.0 / self.rate_hz)

@@ -80,11 +80,10 @@ def reaches(g: dict[str, set[str]], start: str, targets=TRANSPORT) -> list[str] 
             top = imp.split(".")[0]
             if top in targets:
                 return chain + [imp]
-            # an internal module (or the package whose __init__ it is)
-            for cand in (imp, imp.rpartition(".")[0]):
-                if cand in g and cand not in seen:
-                    seen.add(cand)
-                    stack.append((cand, chain + [cand]))
+            cand = internal(g, imp)
+            if cand is not None and cand not in seen:
+                seen.add(cand)
+                stack.append((cand, chain + [cand]))
     return None
 
 
