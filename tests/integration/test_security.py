@@ -253,8 +253,10 @@ def test_inject_as_another_identity_is_refused_at_start(certs):
 def test_every_key_an_identity_may_not_put_is_dropped(certs):
     """Each identity puts and deletes on every key of the table (and on one nobody owns) and
     declares every service's liveliness token; the receiver gets exactly what the table allows.
-    What is allowed is awaited; that nothing else arrives is proven by a liveliness query
-    answered by the receiver over the same link after the puts (one link: in order)."""
+    The denied keys go first and the allowed ones last, over one link (in order): once every
+    allowed put and delete has arrived, every denied one before it has been dropped or has
+    arrived. An identity that may put nothing (the observer) gets a quiet second instead.
+    (A liveliness query is no such barrier: the querier may answer it from its own tables.)"""
     ns = unique_ns("acl")
     listen = f"tls/127.0.0.1:{free_ports(1)[0]}"
     table = write_table()
@@ -272,22 +274,28 @@ def test_every_key_an_identity_may_not_put_is_dropped(certs):
                                                  namespace=ns)) as s:
                     wait_until(lambda: list(s.info.links()), 5, message=f"{ident} linked")
                     held = [s.liveliness().declare_token(keys.key(ns, k)) for k in token_table()]
-                    for rel in [*table, nobody]:
+                    denied = [rel for rel in [*table, nobody] if rel not in allowed]
+                    for rel in [*denied, *sorted(allowed)]:
                         s.put(keys.key(ns, rel), b"put")
                         s.delete(keys.key(ns, rel))
-                    replies = list(s.liveliness().get(keys.key(ns, receiver_token), timeout=5.0))
-                    assert any(r.ok is not None for r in replies), ident
                     arrived: list = []
-                    wait_until(lambda: arrived.extend(got.take()) or
-                               {keys.split(ns, k) for k, _p, _t in arrived} >= allowed, 5,
-                               message=f"the puts {ident} may make")
-                    arrived += got.take()
-                    puts = {keys.split(ns, k) for k, p, _t in arrived if p == b"put"}
-                    deletes = {keys.split(ns, k) for k, p, _t in arrived if p != b"put"}
+
+                    def kinds() -> tuple[set, set]:
+                        arrived.extend(got.take())
+                        return ({keys.split(ns, k) for k, p, _t in arrived if p == b"put"},
+                                {keys.split(ns, k) for k, p, _t in arrived if p != b"put"})
+                    wait_until(lambda: all(k >= allowed for k in kinds()), 5,
+                               message=f"the puts and deletes {ident} may make")
+                    if not allowed:
+                        time.sleep(1.0)
+                    puts, deletes = kinds()
                     assert puts == allowed, (ident, sorted(puts ^ allowed))
                     assert deletes == allowed, (ident, sorted(deletes ^ allowed))
-                    announced = {keys.split(ns, k) for k, alive, _t in tokens.changes() if alive}
                     own = {alive_key(ident)} if ident in SERVICE_IDENTITIES else set()
+                    announced: set = set()
+                    wait_until(lambda: announced.update(
+                        keys.split(ns, k) for k, alive, _t in tokens.changes() if alive) or
+                        announced >= own - {receiver_token}, 5, message=f"{ident}'s own token")
                     assert announced - {receiver_token} == own - {receiver_token}, (ident,
                                                                                     announced)
                     for t in held:
