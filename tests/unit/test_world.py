@@ -1,0 +1,47 @@
+"""Static obstacles (common/world.py): parsing with the field named, and signed distances."""
+import numpy as np
+import pytest
+
+from common.config import ConfigError
+from common.world import (DiscObstacle, PolygonObstacle, clearance_m, nearest, parse_obstacles,
+                          to_wire)
+
+BOX = {"polygon": [[18, 1.2], [18, 3.0], [20, 3.0], [20, 1.2]]}   # clockwise on purpose
+
+
+def test_signed_distances_and_nearest_points_of_a_disc_and_a_box():
+    obs = parse_obstacles([{"disc": [8, 0.4], "radius_m": 0.4}, BOX])
+    assert isinstance(obs[0], DiscObstacle) and isinstance(obs[1], PolygonObstacle)
+    near, dist = nearest(obs, np.array([[8.0, 2.0], [19.0, 2.0], [19.0, 0.2], [21.0, 4.0]]))
+    np.testing.assert_allclose(dist[:, 0][:1], [1.2])
+    np.testing.assert_allclose(dist[:, 1], [10.0, -0.8, 1.0, np.sqrt(2.0)])   # inside: negative
+    np.testing.assert_allclose(near[0, 0], [8.0, 0.8])
+    np.testing.assert_allclose(near[1, 1], [19.0, 1.2])
+    np.testing.assert_allclose(near[3, 1], [20.0, 3.0])
+    np.testing.assert_allclose(clearance_m(obs, [[8.0, 1.5]], 0.325), [0.375])
+    assert np.isinf(clearance_m((), [[0.0, 0.0]], 0.3)).all()
+
+
+def test_the_wire_form_round_trips_and_a_polygon_is_stored_counter_clockwise():
+    obs = parse_obstacles([{"disc": [1, 2], "radius_m": 0.5}, BOX])
+    again = parse_obstacles(to_wire(obs))
+    v = again[1].vertices_m
+    area2 = np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
+    assert area2 > 0
+    np.testing.assert_allclose(again[0].center_m, [1, 2])
+
+
+@pytest.mark.parametrize("bad, field", [
+    ([{"disc": [1], "radius_m": 1}], "obstacles[0].disc"),
+    ([{"disc": [0, 0]}], "obstacles[0].radius_m"),
+    ([{"disc": [0, 0], "radius_m": -1}], "obstacles[0].radius_m"),
+    ([{"disc": [0, float("nan")], "radius_m": 1}], "obstacles[0].disc"),
+    ([BOX, {"polygon": [[0, 0], [1, 1], [0, 1], [1, 0]]}], "obstacles[1].polygon"),
+    ([{"box": 1}], "obstacles[0]"),
+    ([{"disc": [0, 0], "radius_m": 1, "color": "red"}], "obstacles[0].color"),
+    ({"disc": [0, 0]}, "obstacles"),
+])
+def test_a_bad_obstacle_is_refused_with_its_field_named(bad, field):
+    with pytest.raises(ConfigError) as e:
+        parse_obstacles(bad)
+    assert f"'{field}'" in str(e.value)
