@@ -17,6 +17,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from common.config import ConfigError
 from common.messages import DIM_LIMITS, MESSAGE_TYPES
 
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
@@ -161,6 +162,12 @@ def _decode_scalar(name: str, raw: Any, annotation: str) -> Any:
             raise DecodeError(name, f"expected a map, got {type(raw).__name__}")
         _check_plain(name, raw)
         return raw
+    if annotation == "list":     # its items: checked by the field's validator, else plain
+        if not isinstance(raw, list):
+            raise DecodeError(name, f"expected a list, got {type(raw).__name__}")
+        if len(raw) > MAX_DICT_ITEMS:
+            raise DecodeError(name, f"more than {MAX_DICT_ITEMS} items")
+        return raw
     raise DecodeError(name, f"unsupported field annotation {annotation}")
 
 
@@ -206,6 +213,15 @@ def decode(payload: bytes, expected: type | None = None) -> Any:
             values[name] = _decode_array(name, body[name], f.metadata, dims)
         else:
             values[name] = _decode_scalar(name, body[name], str(f.type))
+        validate = f.metadata.get("validate")
+        if validate is not None:     # e.g. static obstacles: their own form (common.world)
+            try:
+                values[name] = validate(values[name])
+            except (ConfigError, TypeError, ValueError) as exc:
+                raise DecodeError(getattr(exc, "path", "") or name,
+                                  getattr(exc, "reason", "") or "malformed") from None
+        elif str(f.type) == "list":
+            _check_plain(name, values[name])
     return cls(**values)
 
 

@@ -17,6 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from common.config import ConfigError
+from common.world import parse_obstacles, to_wire
+
 # Upper bounds on named dimensions: anything larger is refused by the decoder as absurd.
 DIM_LIMITS = {
     "n": 256,        # pedestrians / tracks
@@ -29,6 +32,21 @@ DIM_LIMITS = {
 }
 
 MESSAGE_TYPES: dict[str, type] = {}
+MAX_OBSTACLES = 64   # static obstacles of one mission / reference path
+
+
+def _obstacles_wire(value: Any) -> list:
+    """Validate static obstacles in their wire form (common.world) and return them normalised
+    (polygons counter-clockwise, numbers as floats); ConfigError names the bad part."""
+    if isinstance(value, (list, tuple)) and len(value) > MAX_OBSTACLES:
+        raise ConfigError("obstacles", f"more than {MAX_OBSTACLES} obstacles")
+    return to_wire(parse_obstacles(value, "obstacles"))
+
+
+def obstacles_field():
+    """A list of static obstacles in the wire form of common.world (default: none), validated on
+    decode by `_obstacles_wire`."""
+    return field(default_factory=list, metadata={"validate": _obstacles_wire})
 
 
 def message(tag: str, version: int = 1):
@@ -178,17 +196,20 @@ class VelocityCommand:
     status: str = "ok"
 
 
-@message("path.reference", version=2)   # 2: end
+@message("path.reference", version=3)   # 2: end; 3: obstacles
 class ReferencePath:
     """The high-level reference path: waypoints (w, 2), road width and preferred speed. `end`
     'pass': the road goes on past the last waypoint; 'stop': the robot is to come to rest at it
-    (the mission's end, `Mission.end`)."""
+    (the mission's end, `Mission.end`). `obstacles`: the mission's static obstacles (wire form of
+    common.world: {disc: [x, y], radius_m: r} or {polygon: [[x, y], ...]}), vertical prisms in
+    state-time for the planners."""
 
     stamp_s: float
     road_width_m: float
     v_ref_mps: float
     waypoints_m: np.ndarray = array_field("f8", ("w", 2))
     end: str = "pass"
+    obstacles: list = obstacles_field()
 
 
 MISSION_KINDS = ("path", "goal", "cancel")
@@ -197,7 +218,7 @@ MISSION_ENDS = ("stop", "pass")
 MISSION_STATES = ("idle", "active", "succeeded", "aborted", "cancelled", "refused")
 
 
-@message("mission.goal")
+@message("mission.goal", version=2)   # 2: obstacles
 class Mission:
     """A request to the robot bridge on mission/goal: start a mission or cancel the current one.
 
@@ -208,6 +229,8 @@ class Mission:
     (preferred speed) [m/s] and `time_limit_s` [s] of 0 take the bridge's defaults. `end`
     'stop': come to rest within the bridge's tolerance of the path's end point (`gmpcc go`);
     'pass': drive on at speed and succeed once past the end (the benchmark's protocol).
+    `obstacles`: static obstacles of the world (wire form of common.world), handed on to the
+    planners in the reference path.
     """
 
     stamp_s: float
@@ -219,6 +242,7 @@ class Mission:
     v_ref_mps: float = 0.0
     time_limit_s: float = 0.0
     end: str = "stop"
+    obstacles: list = obstacles_field()
 
 
 @message("mission.status")

@@ -113,7 +113,8 @@ class SceneBuilder:
             self.path = msg
         elif isinstance(msg, m.Mission) and msg.kind == "path" and self.path is None:
             self.path = m.ReferencePath(stamp_s=msg.stamp_s, road_width_m=msg.road_width_m,
-                                        v_ref_mps=msg.v_ref_mps, waypoints_m=msg.waypoints_m)
+                                        v_ref_mps=msg.v_ref_mps, waypoints_m=msg.waypoints_m,
+                                        obstacles=list(msg.obstacles))
         elif isinstance(msg, m.PedestrianPredictions):
             self.predictions = msg
         elif isinstance(msg, m.PedestrianDetections):

@@ -14,6 +14,7 @@ import numpy as np
 from common.config import DEFAULT_ROAD_M, ConfigError, bounded, load, load_yaml
 from common.geometry import Polyline
 from common.messages import Mission
+from common.world import Obstacle, parse_obstacles, to_wire
 
 # The benchmark's protocol (EXPERIMENTS.md) for the robot bridge: a run ends past the end of the
 # path or at the time limit, so the bridge aborts for neither a stall nor missing commands
@@ -59,8 +60,10 @@ class Scenario:
     random: RandomPedestrians | None = None
     start_jitter_m: tuple[float, float] = (0.0, 0.0)
     detection_noise_std_m: float = bounded(0.05, 0.0, 10.0)
+    obstacles: list[dict] = field(default_factory=list)
 
     def validate(self, prefix: str) -> None:
+        parse_obstacles(self.obstacles)
         if len(self.reference_path) < 2:
             raise ConfigError("reference_path", "needs at least two waypoints")
         if any(j < 0 for j in self.start_jitter_m):
@@ -69,6 +72,11 @@ class Scenario:
             lo, hi = self.random.speed_mps
             if not 0 <= lo <= hi:
                 raise ConfigError("random.speed_mps", f"[{lo}, {hi}] is not a range of speeds")
+
+    @property
+    def static_obstacles(self) -> tuple[Obstacle, ...]:
+        """The static obstacles (common.world), vertical prisms in state-time."""
+        return parse_obstacles(self.obstacles)
 
     @property
     def waypoints_m(self) -> np.ndarray:
@@ -86,11 +94,11 @@ class Scenario:
                 mission_id: str = "") -> Mission:
         """The run as a mission for the robot bridge: the reference path at `v_ref_mps` [m/s]
         within the time limit, end 'pass' (success once past the end, the benchmark's
-        protocol), id `mission_id` (default: the scenario's name)."""
+        protocol), id `mission_id` (default: the scenario's name), with the static obstacles."""
         return Mission(stamp_s=float(stamp_s), id=mission_id or self.name, kind="path",
                        waypoints_m=self.waypoints_m, road_width_m=float(self.road_width_m),
                        v_ref_mps=float(v_ref_mps), time_limit_s=float(self.time_limit_s),
-                       end="pass")
+                       end="pass", obstacles=to_wire(self.static_obstacles))
 
     def instantiate(self, seed: int) -> "PedestrianSet":
         """Draw run `seed`'s pedestrians: jittered fixed ones, then the random ones."""

@@ -258,7 +258,7 @@ class MissionCore:
             stamp_s=float(now_s),
             road_width_m=float(req.road_width_m or self.default_width_m),
             v_ref_mps=float(req.v_ref_mps or self.default_v_ref_mps), waypoints_m=waypoints,
-            end=req.end)
+            end=req.end, obstacles=list(req.obstacles))
         self.state, self.id, self.reason, self.end = ACTIVE, req.id, "", req.end
         self.start_s = float(now_s)
         self.time_limit_s = float(req.time_limit_s or self.config.mission_time_limit_s)

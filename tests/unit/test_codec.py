@@ -28,7 +28,10 @@ def sample(cls: type, n: int = 3, k: int = 5):
         else:
             values[f.name] = {"float": 1.25, "int": 7, "str": "ok", "bool": True,
                               "dict": {"a": {"age_s": 0.5, "received": 3, "last_error": ""},
-                                       "b": [1, 2.5, "x", None]}}[str(f.type)]
+                                       "b": [1, 2.5, "x", None]},
+                              "list": [{"disc": [1.0, 2.0], "radius_m": 0.5},
+                                       {"polygon": [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]}],
+                              }[str(f.type)]
     return cls(**values)
 
 
@@ -140,6 +143,23 @@ BAD_FIELDS = [
     ("dict nested too deeply", lambda: with_field(
         "extra", {"a": {"b": {"c": {"d": {"e": 1}}}}}, cls=m.ServiceDiagnostics), "extra.a.b.c.d"),
     ("list for a dict", lambda: with_field("extra", [1], cls=m.ServiceDiagnostics), "extra"),
+    ("obstacles not a list", lambda: with_field("obstacles", {"disc": [0, 0]}, cls=m.Mission),
+     "obstacles"),
+    ("obstacle without a radius", lambda: with_field(
+        "obstacles", [{"disc": [0.0, 0.0], "radius_m": 1.0}, {"disc": [1.0, 2.0]}],
+        cls=m.ReferencePath), "obstacles[1].radius_m"),
+    ("NaN in an obstacle", lambda: with_field(
+        "obstacles", [{"disc": [0.0, math.nan], "radius_m": 1.0}], cls=m.Mission),
+     "obstacles[0].disc"),
+    ("non-convex polygon", lambda: with_field(
+        "obstacles", [{"polygon": [[0, 0], [1, 1], [0, 1], [1, 0]]}], cls=m.ReferencePath),
+     "obstacles[0].polygon"),
+    ("text for a vertex", lambda: with_field(
+        "obstacles", [{"polygon": [[0, 0], "x", [0, 1]]}], cls=m.Mission),
+     "obstacles[0].polygon[1]"),
+    ("too many obstacles", lambda: with_field(
+        "obstacles", [{"disc": [0.0, 0.0], "radius_m": 1.0}] * (m.MAX_OBSTACLES + 1),
+        cls=m.Mission), "obstacles"),
 ]
 
 
@@ -148,6 +168,16 @@ def test_bad_field_refused_naming_it(what, make, field):
     err = refused(make())
     assert err.field == field, (what, str(err))
     assert field in str(err)
+
+
+def test_obstacles_travel_normalised_and_an_old_path_version_is_refused():
+    cw = [[18.0, 1.2], [18.0, 3.0], [20.0, 3.0], [20.0, 1.2]]
+    path = m.ReferencePath(0.0, 6.0, 2.0, np.zeros((2, 2)), obstacles=[{"polygon": cw}])
+    out = codec.decode(codec.encode(path), expected=m.ReferencePath)
+    assert out.obstacles == [{"polygon": cw[::-1]}]            # stored counter-clockwise
+    assert codec.decode(codec.encode(m.Mission(0.0, "a", "path"))).obstacles == []
+    fr = frame(path)
+    assert refused(pack({**fr, "v": 2})).field == "v"          # before obstacles: refused
 
 
 def test_bad_frames_refused():

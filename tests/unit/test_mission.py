@@ -130,6 +130,17 @@ def test_pass_succeeds_past_the_end_at_speed_then_holds():
     assert rest.watchdog_braking and rig.last.state == "succeeded"
 
 
+def test_the_missions_obstacles_go_into_every_reference_path_it_publishes():
+    pillar = {"disc": [3.0, 0.0], "radius_m": 0.4}
+    rig = Rig()                                               # through the codec
+    rig.give(path([[0, 0], [30, 0]], end="pass", obstacles=[pillar]))
+    rig.run(2.5)
+    assert len(rig.paths) >= 2 and all(p.obstacles == [pillar] for p in rig.paths)
+    rig.give(goal(10.0, mission_id="plain"))                  # replaced: no obstacles now
+    rig.run(0.2)
+    assert rig.paths[-1].obstacles == []
+
+
 def test_cancel_brakes_to_rest_within_the_bound_and_a_new_goal_starts_from_there():
     rig = Rig()
     rig.give(goal(30.0, mission_id="far"))

@@ -23,6 +23,9 @@ def _write(tmp_path, text):
     ("name: x\ntime_limit_s: 0\n", "time_limit_s"),
     ("name: x\nreference_path: [[0, 0]]\n", "reference_path"),
     ("name: x\nstart_jitter_m: [-1, 0]\n", "start_jitter_m"),
+    ("name: x\nobstacles:\n  - {disc: [8, 0], radius_m: 0}\n", "obstacles[0].radius_m"),
+    ("name: x\nobstacles:\n  - {disc: [8, 0], radius_m: 1}\n  - {polygon: [[0, 0], [1, 1]]}\n",
+     "obstacles[1].polygon"),
 ])
 def test_bad_file_names_the_field(tmp_path, text, field):
     path = _write(tmp_path, text)
@@ -47,3 +50,14 @@ def test_file_equal_to_builtin_draws_the_same_pedestrians(tmp_path):
 def test_builtins_load():
     for name in BUILTIN_SCENARIOS:
         assert load_scenario(name).name == name
+
+
+def test_obstacles_of_a_file_reach_its_mission(tmp_path):
+    path = _write(tmp_path, "name: x\nobstacles:\n  - {disc: [8, 0.4], radius_m: 0.4}\n"
+                            "  - {polygon: [[18, 1.2], [18, 3.0], [20, 3.0], [20, 1.2]]}\n")
+    sc = load_scenario(path)
+    assert len(sc.static_obstacles) == 2
+    mission = sc.mission(2.0)
+    assert mission.obstacles[0] == {"disc": [8.0, 0.4], "radius_m": 0.4}
+    assert len(mission.obstacles[1]["polygon"]) == 4
+    assert load_scenario("random-4").mission(2.0).obstacles == []
