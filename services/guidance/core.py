@@ -3,7 +3,8 @@
     GuidancePlanner(config, world).step(state, predictions, path, now_s) -> GuidanceResult
 
 Stages: state-time obstacles from the predictions (re-sampled to the planner's times by their
-stamps) -> goal (Section IV: the reference path point reached at v_ref at the horizon, projected
+stamps) and the path's static obstacles (vertical prisms, grown by the robot's radius and the
+clearance margin) -> goal (Section IV: the reference path point reached at v_ref at the horizon, projected
 to the nearest collision-free position, horizon reduced when unreachable) -> Visibility-PRM
 (Algorithm 1) with the previous graph reintroduced (propagation) -> depth-first search for
 UVD-distinct geometric trajectories -> trajectory IDs re-identified from segment IDs -> point
@@ -21,6 +22,7 @@ import numpy as np
 from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import GuidanceTrajectories, PedestrianPredictions, ReferencePath, RobotState
+from common.world import Obstacle, parse_obstacles
 from services.guidance.config import GuidanceConfig
 from services.guidance.obstacles import StateTimeObstacles
 from services.guidance.prm import (CONNECTOR, GOAL, GUARD, START, DynamicLimits, GeometricPath,
@@ -70,6 +72,10 @@ class GuidancePlanner:
                                     config.time_limit_ms, min_segment_time_s=config.dt_s)
         # R = r + r_obs (+ a clearance margin beyond the paper: see config.clearance_margin_m)
         self.radius_m = robot.radius_m + world.pedestrian_radius_m + config.clearance_margin_m
+        # a static obstacle is kept clear of by the robot's radius and the same margin
+        self.static_clearance_m = robot.radius_m + config.clearance_margin_m
+        self._static_key: list | None = None
+        self._static: tuple[Obstacle, ...] = ()
         self._samplers: dict[tuple, SplineSampler] = {}
         self._polyline_key: bytes | None = None
         self._polyline: Polyline | None = None
@@ -102,6 +108,15 @@ class GuidancePlanner:
             self._polyline = Polyline(path.waypoints_m)
             self._polyline_key = key
         return self._polyline
+
+    def _static_obstacles(self, path: ReferencePath) -> tuple[Obstacle, ...]:
+        """The path's static obstacles, parsed once per distinct list (the bridge re-publishes
+        the same path every second)."""
+        raw = getattr(path, "obstacles", None) or []
+        if raw != self._static_key:
+            self._static = parse_obstacles(raw)
+            self._static_key = list(raw)
+        return self._static
 
     def _sampler(self, knots: np.ndarray, samples: np.ndarray) -> SplineSampler:
         key = (knots.size, round(float(knots[-1]), 9), samples.size, round(float(samples[-1]), 9))
@@ -179,7 +194,9 @@ class GuidancePlanner:
         tic = time.perf_counter()
         k_out = cfg.horizon_steps
         horizon_full_s = cfg.horizon_s
-        obstacles = StateTimeObstacles.from_predictions(predictions, now_s, cfg.dt_s, k_out, self.radius_m)
+        obstacles = StateTimeObstacles.from_predictions(predictions, now_s, cfg.dt_s, k_out, self.radius_m,
+                                                        self._static_obstacles(path),
+                                                        self.static_clearance_m)
         polyline = self._path(path)
         v_ref = path.v_ref_mps if path.v_ref_mps > 0 else self.world.v_ref_mps
         lateral_max = max(0.5 * path.road_width_m - self.world.robot.radius_m, 0.0)
@@ -347,7 +364,8 @@ class GuidancePlanner:
         # the same way past the pedestrians when no pedestrian's body (r_obs, without the robot's
         # radius) lies between the two: paths that both graze an inflated disc otherwise read as
         # distinct where a chord between them cuts the disc's rim
-        bodies = StateTimeObstacles(obstacles.positions_m, obstacles.dt_s, self.world.pedestrian_radius_m)
+        bodies = StateTimeObstacles(obstacles.positions_m, obstacles.dt_s, self.world.pedestrian_radius_m,
+                                    obstacles.static, 0.0)
 
         def same(cur: np.ndarray, prev: np.ndarray) -> bool:
             t_end = min(cur[-1, 2], prev[-1, 2])

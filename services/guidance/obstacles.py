@@ -7,12 +7,18 @@ A point (x, y, t) collides when ||p - o_j(t)|| < R with R = r + r_obs (robot + p
 
 The inner loop of the planner is `segment_min_distance`: the minimum over a straight (x, y, t)
 segment of the distance to every pedestrian, vectorised over segments and pedestrians.
+
+Static obstacles (common.world: discs, convex polygons) are vertical prisms: the same footprint at
+every t, grown by `static_clearance_m` (robot radius + the guidance's margin). A point collides
+with one when its signed distance is below that clearance; a segment, when its xy-projection comes
+within it (time plays no part).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from common.messages import PedestrianPredictions
+from common.world import Obstacle, nearest, segment_distances
 
 _EPS = 1e-12
 
@@ -36,9 +42,11 @@ class StateTimeObstacles:
     """Pedestrian discs on the planner's time grid.
 
     positions_m: (n, K + 1, 2) centres at t_k = k * dt_s [s] (relative time); radius_m: R = r + r_obs.
+    static: static obstacles (prisms), kept `static_clearance_m` [m] clear of.
     """
 
-    def __init__(self, positions_m: np.ndarray, dt_s: float, radius_m: float):
+    def __init__(self, positions_m: np.ndarray, dt_s: float, radius_m: float,
+                 static: tuple[Obstacle, ...] = (), static_clearance_m: float = 0.0):
         pos = np.asarray(positions_m, dtype=float)
         if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[1] < 2:
             raise ValueError("positions_m must be (n, K + 1 >= 2, 2)")
@@ -53,19 +61,56 @@ class StateTimeObstacles:
         self._cv_velocity = v0[:, 0, :] if np.allclose(self._step_velocity, v0, atol=1e-9) else None
         self._p0 = pos[:, 0, :]
         self._cache: dict = {}
+        self.static = tuple(static)
+        self.static_clearance_m = float(static_clearance_m)
 
     @classmethod
     def from_predictions(cls, predictions: PedestrianPredictions | None, now_s: float, dt_s: float,
-                         steps: int, radius_m: float) -> "StateTimeObstacles":
+                         steps: int, radius_m: float, static: tuple[Obstacle, ...] = (),
+                         static_clearance_m: float = 0.0) -> "StateTimeObstacles":
         """Re-sample predictions (by their stamp, `positions_at`) onto t_k = now_s + k dt_s."""
         times = now_s + np.arange(steps + 1) * dt_s
         if predictions is None or predictions.count == 0:
-            return cls(np.zeros((0, steps + 1, 2)), dt_s, radius_m)
-        return cls(predictions.positions_at(times), dt_s, radius_m)
+            return cls(np.zeros((0, steps + 1, 2)), dt_s, radius_m, static, static_clearance_m)
+        return cls(predictions.positions_at(times), dt_s, radius_m, static, static_clearance_m)
 
     @property
     def count(self) -> int:
+        """The number of pedestrians (static obstacles: `static`)."""
         return int(self.positions_m.shape[0])
+
+    @property
+    def empty(self) -> bool:
+        """Neither pedestrians nor static obstacles."""
+        return self.count == 0 and not self.static
+
+    # ------------------------------------------------------- static prisms
+    def static_point_distance(self, xy: np.ndarray) -> np.ndarray:
+        """Signed distance (S, m) [m] from points (S, 2) to each static obstacle."""
+        return nearest(self.static, np.asarray(xy, dtype=float).reshape(-1, 2))[1]
+
+    def static_points_free(self, xyt: np.ndarray) -> np.ndarray:
+        """(S,) True where a point (x, y, t) keeps `static_clearance_m` from every static obstacle."""
+        xyt = np.asarray(xyt, dtype=float).reshape(-1, 3)
+        if not self.static:
+            return np.ones(xyt.shape[0], dtype=bool)
+        return np.all(self.static_point_distance(xyt[:, :2]) >= self.static_clearance_m, axis=1)
+
+    def static_segment_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Least signed distance (M, m) [m] of the xy-projections of segments a -> b ((M, >= 2))
+        to each static obstacle."""
+        a = np.asarray(a, dtype=float)
+        b = np.asarray(b, dtype=float)
+        return segment_distances(self.static, a.reshape(-1, a.shape[-1])[:, :2],
+                                 b.reshape(-1, b.shape[-1])[:, :2])
+
+    def static_segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(M,) True where the xy-projection of a -> b keeps `static_clearance_m` from every
+        static obstacle."""
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        if not self.static:
+            return np.ones(a.shape[0], dtype=bool)
+        return np.all(self.static_segment_distance(a, b) >= self.static_clearance_m, axis=1)
 
     @property
     def steps(self) -> int:
@@ -102,10 +147,12 @@ class StateTimeObstacles:
         return np.sqrt(np.einsum("nsi,nsi->sn", d, d))
 
     def points_free(self, xyt: np.ndarray) -> np.ndarray:
-        """(S,) True where a point is collision-free (clearance >= R)."""
+        """(S,) True where a point is collision-free (clearance >= R from every pedestrian, and
+        the static clearance from every static obstacle)."""
+        free = self.static_points_free(xyt)
         if self.count == 0:
-            return np.ones(np.asarray(xyt).reshape(-1, 3).shape[0], dtype=bool)
-        return np.all(self.point_min_distance(xyt) >= self.radius_m, axis=1)
+            return free
+        return free & np.all(self.point_min_distance(xyt) >= self.radius_m, axis=1)
 
     # -------------------------------------------------------------- segments
     def segment_min_distance(self, a: np.ndarray, b: np.ndarray, mode: str = "cv") -> np.ndarray:
@@ -151,8 +198,10 @@ class StateTimeObstacles:
         return np.where((span < 1e-9)[:, None], d_cv, d)
 
     def segments_free(self, a: np.ndarray, b: np.ndarray, mode: str = "cv") -> np.ndarray:
-        """(M,) True where the segment a -> b keeps clearance >= R from every pedestrian."""
+        """(M,) True where the segment a -> b keeps clearance >= R from every pedestrian (and its
+        xy-projection the static clearance from every static obstacle)."""
         a = np.asarray(a, dtype=float).reshape(-1, 3)
+        free = self.static_segments_free(a, b)
         if self.count == 0:
-            return np.ones(a.shape[0], dtype=bool)
-        return np.all(self.segment_min_distance(a, b, mode) >= self.radius_m, axis=1)
+            return free
+        return free & np.all(self.segment_min_distance(a, b, mode) >= self.radius_m, axis=1)

@@ -206,15 +206,22 @@ def acceleration_invalid(l0, x, l1, lim: DynamicLimits, v_start, start_min_time_
 
 def start_visible(obstacles: StateTimeObstacles, start_xyt: np.ndarray, xyt: np.ndarray,
                   mode: str) -> np.ndarray:
-    """Segments start -> xyt free of collision, where a pedestrian the robot already overlaps at
-    the start (distance d_0 < R, e.g. after a near miss) only forbids getting closer than d_0:
-    moving away from it stays possible instead of every connection from the start failing."""
+    """Segments start -> xyt free of collision, where a pedestrian (or a static obstacle's
+    clearance) the robot already overlaps at the start (distance d_0 < R, e.g. after a near miss)
+    only forbids getting closer than d_0: moving away from it stays possible instead of every
+    connection from the start failing."""
+    free = np.ones(xyt.shape[0], dtype=bool)
+    if obstacles.static:
+        d = obstacles.static_segment_distance(np.broadcast_to(start_xyt, xyt.shape), xyt)
+        d0 = obstacles.static_point_distance(start_xyt[None, :2])[0]
+        threshold = np.minimum(obstacles.static_clearance_m, d0 - 1e-6)
+        free &= np.all(d >= threshold[None], axis=1)
     if obstacles.count == 0:
-        return np.ones(xyt.shape[0], dtype=bool)
+        return free
     d = obstacles.segment_min_distance(np.broadcast_to(start_xyt, xyt.shape), xyt, mode)
     d0 = obstacles.point_min_distance(start_xyt[None])[0]
     threshold = np.minimum(obstacles.radius_m, d0 - 1e-6)
-    return np.all(d >= threshold[None], axis=1)
+    return free & np.all(d >= threshold[None], axis=1)
 
 
 def build_graph(obstacles: StateTimeObstacles, start_xyt: np.ndarray, goals_xyt: np.ndarray,

@@ -92,7 +92,7 @@ class UvdComparator(TopologyComparator):
     def equivalent_many(self, path, others, obstacles):
         if not others:
             return np.zeros(0, dtype=bool)
-        if obstacles.count == 0:
+        if obstacles.empty:
             return np.ones(len(others), dtype=bool)
         s = self.check_s(path[-1, 2] - path[0, 2])
         pa = sample_paths(path[None], s)[0]                               # (k, 3)
@@ -102,6 +102,9 @@ class UvdComparator(TopologyComparator):
             pb = np.stack([self._sampled(o, s, obstacles) for o in others])
         if np.all(np.abs(pb[:, :, 2] - pa[None, :, 2]) < 1e-9):
             # common times: every line lies in one time slice, against the discs at that instant
+            static_hit = self._static_hits(pa, pb, obstacles)                 # (m,)
+            if obstacles.count == 0:
+                return ~static_hit
             key = ("uvd", s.size, round(float(pa[0, 2]), 9), round(float(pa[-1, 2]), 9))
             o = obstacles.positions_at_cached(key, pa[:, 2])              # (n, k, 2)
             # line pa -> pb against centre o: closest point pa + e u, u = clip(-(pa - o).e / e.e)
@@ -114,10 +117,25 @@ class UvdComparator(TopologyComparator):
             # paths' own checks cover it, and a robot already touching a pedestrian at its start
             # must not make every pair "distinct"
             hit = ((cx * cx + cy * cy) < obstacles.radius_m ** 2) & ((ex * ex + ey * ey) > 1e-12)[None]
-            return ~hit.any(axis=2).any(axis=0)
+            return ~(hit.any(axis=2).any(axis=0) | static_hit)
         m = len(others)
         free = obstacles.segments_free(np.tile(pa, (m, 1)), pb.reshape(-1, 3), self.segment_mode)
         return np.all(free.reshape(m, -1), axis=1)
+
+
+    @staticmethod
+    def _static_hits(pa: np.ndarray, pb: np.ndarray, obstacles: StateTimeObstacles) -> np.ndarray:
+        """(m,) True where a line pa(s) -> pb_i(s) comes within the static clearance of a static
+        obstacle (a prism is the same at every t, so the lines' times play no part); a
+        zero-length line (a shared point) is exempt as for the pedestrians."""
+        m, k = pb.shape[:2]
+        if not obstacles.static:
+            return np.zeros(m, dtype=bool)
+        a = np.broadcast_to(pa[None, :, :2], (m, k, 2)).reshape(-1, 2)
+        b = pb[..., :2].reshape(-1, 2)
+        d = obstacles.static_segment_distance(a, b).min(axis=1)
+        moving = np.sum((b - a) ** 2, axis=1) > 1e-12
+        return ((d < obstacles.static_clearance_m) & moving).reshape(m, k).any(axis=1)
 
 
 def make_comparator(name: str, check_dt_s: float, segment_mode: str = "cv") -> TopologyComparator:

@@ -122,3 +122,45 @@ def test_uvd_coarse_checks_miss_a_fast_pedestrian():
         return min(line_clearance_m(ti) for ti in 6.0 * comparator.check_s(6.0)[1:-1])
     assert min_clearance_m(coarse) > 0.0
     assert min_clearance_m(fine) < -0.3
+
+
+def _pillar_world(pedestrians=0):
+    from common.world import parse_obstacles
+    static = parse_obstacles([{"disc": [8.0, 0.0], "radius_m": 0.4},
+                              {"polygon": [[18, 1.2], [20, 1.2], [20, 3.0], [18, 3.0]]}])
+    pos = np.zeros((pedestrians, 41, 2))
+    return StateTimeObstacles(pos, 0.1, R, static, 0.325 + 0.1)
+
+
+def test_an_edge_through_a_pillar_is_not_visible_one_beside_it_is():
+    from services.guidance.prm import start_visible
+    obs = _pillar_world()
+    a = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [17.0, 1.0, 1.0]])
+    b = np.array([[12.0, 0.0, 4.0], [12.0, 0.0, 0.0], [12.0, 1.7, 4.0], [21.0, 1.0, 3.0]])
+    # through the pillar (moving or at one instant: a prism is there at every t); passing 1.1 m
+    # from its centre (0.7 from its rim, more than 0.425); passing 0.2 m below the box
+    assert obs.segments_free(a, b).tolist() == [False, False, True, False]
+    assert obs.segment_min_distance(a, b).shape == (4, 0)        # no pedestrians
+    # points inside the grown prism are not free at any time; beside it they are
+    assert obs.points_free(np.array([[8.0, 0.8, 0.0], [8.0, 0.8, 5.0], [8.0, 0.9, 2.0]])).tolist() \
+        == [False, False, True]
+    # a start already within the clearance may move away, not closer
+    start = np.array([8.0, 0.7, 0.0])
+    assert start_visible(obs, start, np.array([[10.0, 2.0, 1.0], [9.0, 0.0, 1.0]]), "cv").tolist() \
+        == [True, False]
+
+
+def test_uvd_tells_the_two_sides_of_a_pillar_apart():
+    obs = _pillar_world()
+    cmp = UvdComparator(0.1)
+    left = np.array([[0.0, 0.0, 0.0], [8.0, 1.0, 3.0], [14.0, 0.0, 6.0]])
+    left2 = np.array([[0.0, 0.0, 0.0], [7.0, 1.5, 2.5], [14.0, 0.0, 6.0]])
+    right = np.array([[0.0, 0.0, 0.0], [8.0, -1.0, 3.0], [14.0, 0.0, 6.0]])
+    assert cmp.equivalent_many(left, [left2, right], obs).tolist() == [True, False]
+    # also where the times differ (the segment check) and with pedestrians far away
+    right_late = np.array([[0.0, 0.0, 0.0], [8.0, -1.0, 3.5], [14.0, 0.0, 6.0]])
+    obs_p = _pillar_world(pedestrians=1)
+    obs_p.positions_m[:] = 50.0
+    obs_p = StateTimeObstacles(obs_p.positions_m, 0.1, R, obs_p.static, obs_p.static_clearance_m)
+    assert cmp.equivalent_many(left, [left2, right_late], obs_p).tolist() == [True, False]
+    assert cmp.equivalent_many(left, [right], obs_p).tolist() == [False]

@@ -294,3 +294,25 @@ def test_node_reaching_time_zero_is_resampled_halfway():
     re = planner._reintroduce(t_min + 0.01, 6.0)
     assert len(re) == len(a.debug["nodes_xyt"]) - 2
     assert all(xyt[2] >= planner.config.resample_min_time_s for xyt, _ in re)
+
+
+def test_a_pillar_on_the_centre_line_gives_one_trajectory_on_each_side_and_none_through_it():
+    from common.world import clearance_m, parse_obstacles
+    pillar = [{"disc": [8.0, 0.0], "radius_m": 0.4}]
+    path = ReferencePath(0.0, 6.0, 2.0, np.array([[0.0, 0.0], [25.0, 0.0]]), obstacles=pillar)
+    static = parse_obstacles(pillar)
+    for seed in range(3):
+        planner = GuidancePlanner(load_config(seed=seed), WorldConfig())
+        for k in range(3):
+            tr = planner.step(RobotState(k * 0.05, 0.1 * k, 0.0, 0.0, 2.0), None, path,
+                              k * 0.05).trajectories
+        sides = []
+        for i in range(tr.count):
+            p = tr.positions_m[i]
+            sides.append(int(np.sign(p[np.argmin(np.abs(p[:, 0] - 8.0)), 1])))
+            assert clearance_m(static, p, 0.325).min() > 0.0, f"seed {seed}: through the pillar"
+        assert sorted(sides) == [-1, 1], f"seed {seed}: sides {sides}"
+    # without it: one straight trajectory along the centre line
+    plain = GuidancePlanner(load_config(seed=0), WorldConfig()).step(
+        RobotState(0.0, 0.0, 0.0, 0.0, 2.0), None, PATH, 0.0).trajectories
+    assert plain.count == 1 and np.abs(plain.positions_m[0, :, 1]).max() < 0.3

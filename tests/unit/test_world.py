@@ -45,3 +45,20 @@ def test_a_bad_obstacle_is_refused_with_its_field_named(bad, field):
     with pytest.raises(ConfigError) as e:
         parse_obstacles(bad)
     assert f"'{field}'" in str(e.value)
+
+
+def test_segment_distances_are_the_least_signed_distance_along_the_segment():
+    from common.world import segment_distances
+    obs = parse_obstacles([{"disc": [8, 0.0], "radius_m": 0.4}, BOX])
+    a = np.array([[0.0, 0.0], [0.0, 1.0], [17.0, 2.0], [19.0, 0.0], [19.0, 2.0], [21.0, 0.0]])
+    b = np.array([[16.0, 0.0], [16.0, 1.0], [21.0, 2.0], [19.0, 0.2], [19.0, 2.0], [21.0, 5.0]])
+    d = segment_distances(obs, a, b)
+    np.testing.assert_allclose(d[:, 0], [-0.4, 0.6, np.hypot(9, 2) - 0.4, 11 - 0.4,
+                                         np.hypot(11, 2) - 0.4, 13 - 0.4], atol=1e-9)
+    # beside it, short of it, through it (0.8 deep at y = 2), below, a point inside, outside
+    np.testing.assert_allclose(d[:, 1], [np.hypot(2, 1.2), np.hypot(2, 0.2), -0.8, 1.0, -0.8, 1.0], atol=1e-9)
+    # the same as the brute-force minimum over points along each segment
+    u = np.linspace(0, 1, 20001)
+    pts = a[:, None] + u[None, :, None] * (b - a)[:, None]
+    brute = nearest(obs, pts.reshape(-1, 2))[1].reshape(a.shape[0], -1, 2).min(axis=1)
+    np.testing.assert_allclose(d, brute, atol=1e-3)
