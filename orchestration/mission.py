@@ -177,7 +177,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
            else np.full(peds.count, -1, dtype=np.int64))
     t0 = time.time()
     mission = scenario.mission(world.v_ref_mps, t0, f"{scenario.name}-{seed}-{t0:.3f}")
-    observer = RunObserver(peds, scenario.waypoints_m, t0, scenario.time_limit_s, world)
+    observer = RunObserver(peds, scenario.waypoints_m, t0, scenario.time_limit_s, world,
+                           obstacles=scenario.static_obstacles)
     states_inbox.take()          # states from before t0 are not part of the run
     period_s = 1.0 / detection_rate_hz
     start_mono = time.monotonic()

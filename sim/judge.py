@@ -16,6 +16,7 @@ import numpy as np
 from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import RobotState
+from common.world import Obstacle, clearance_m
 from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m, is_collision
 from sim.scenarios import PedestrianSet, Scenario
 
@@ -57,13 +58,19 @@ class RunJudge:
     late state must not hide a collision); without it (the lockstep simulation, whose states
     come at every base step) only at the states. Success is the first state past the end of
     the reference path (`Polyline.past_end`); timeout is a state at or after the time limit
-    without success.
+    without success. A collision with a static obstacle (`obstacles`, common.world) is the
+    robot's disc overlapping it at a checked point (`obstacle_collision`), judged apart from the
+    pedestrians'.
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, time_limit_s: float,
-                 world: WorldConfig | None = None, check_step_s: float | None = None):
+                 world: WorldConfig | None = None, check_step_s: float | None = None,
+                 obstacles: tuple[Obstacle, ...] = ()):
         world = world or WorldConfig()
         self.peds = peds
+        self.obstacles = tuple(obstacles)
+        self.min_obstacle_clearance_m = math.inf
+        self.obstacle_collision_checks = 0
         self.waypoints_m = np.asarray(path_m, dtype=float)
         self.path = Polyline(self.waypoints_m)
         self.time_limit_s = float(time_limit_s)
@@ -91,6 +98,11 @@ class RunJudge:
 
     def _check(self, t_s: float, xy_m: np.ndarray, peds_xy_m: np.ndarray | None = None) -> None:
         self.checks += 1
+        if self.obstacles:
+            gap = float(clearance_m(self.obstacles, xy_m, self.r_robot)[0])
+            self.min_obstacle_clearance_m = min(self.min_obstacle_clearance_m, gap)
+            if gap < 0.0:
+                self.obstacle_collision_checks += 1
         if self.peds.count == 0:
             return
         peds_xy_m = self.peds.positions(t_s) if peds_xy_m is None else peds_xy_m
@@ -140,7 +152,8 @@ class RunJudge:
             min_clearance_m=float(self.min_clearance_m),
             collided=self.collision_checks > 0, first_collision_s=self.first_collision_s,
             collision_steps=self.collision_checks, compute_ms_mean=dict(compute_ms_mean or {}),
-            error=error)
+            error=error, obstacle_collision=self.obstacle_collision_checks > 0,
+            min_obstacle_clearance_m=float(self.min_obstacle_clearance_m))
 
     def run_result(self, scenario: Scenario | str, method: str, seed: int, record: RunRecord, *,
                    compute_ms: dict | None = None, step_s: float | None = None,
@@ -174,8 +187,9 @@ class RunObserver(RunJudge):
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, t0_s: float,
-                 time_limit_s: float, world: WorldConfig | None = None, check_step_s: float = 0.05):
-        super().__init__(peds, path_m, time_limit_s, world, check_step_s)
+                 time_limit_s: float, world: WorldConfig | None = None, check_step_s: float = 0.05,
+                 obstacles: tuple[Obstacle, ...] = ()):
+        super().__init__(peds, path_m, time_limit_s, world, check_step_s, obstacles)
         self.t0_s = float(t0_s)
         self.ignored_before_t0 = 0
 

@@ -13,7 +13,9 @@ One run of a scenario with a method and a seed:
   at every base step the true robot state (read from the bridge's simulated robot) is judged
   against the true pedestrians by `sim.judge.RunJudge`, the judge of real-time missions too: a
   centre distance below robot radius + pedestrian radius is a collision (the run goes on, as
-  the paper counts runs with collisions);
+  the paper counts runs with collisions), and against the scenario's static obstacles (the
+  robot's disc overlapping one is an obstacle collision); the obstacles reach the planners in
+  the mission's reference path;
 - the run succeeds at the first step at which the robot is past the end of the reference path and
   times out at the scenario's time limit.
 
@@ -171,7 +173,8 @@ class LockstepSim:
         compute: dict[str, list] = {name: [] for name in order if name not in _NOT_TIMED}
         ids = np.arange(peds.count, dtype=np.int64)
         # no interpolation: the true state is judged at every base step (<= max_step_s)
-        judge = RunJudge(peds, self.scenario.waypoints_m, self.scenario.time_limit_s, world)
+        judge = RunJudge(peds, self.scenario.waypoints_m, self.scenario.time_limit_s, world,
+                         obstacles=self.scenario.static_obstacles)
 
         for k in range(last_step + 1):
             t = round(k * step, 9)   # no float drift in the stamps (k * 0.01 exactly)

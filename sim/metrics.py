@@ -54,7 +54,9 @@ class RunRecord:
 
     `duration_s` is the simulated time [s] to success (None on timeout); `min_clearance_m` the
     smallest clearance [m] over the run; `first_collision_s` the time [s] of the first collision
-    (None if none); `collision_steps` how many simulation steps were in collision.
+    (None if none); `collision_steps` how many simulation steps were in collision;
+    `obstacle_collision` whether the robot's disc overlapped a static obstacle at any step, and
+    `min_obstacle_clearance_m` its smallest gap [m] to one (inf / JSON null without obstacles).
     """
 
     seed: int
@@ -66,15 +68,19 @@ class RunRecord:
     collision_steps: int = 0
     compute_ms_mean: dict = field(default_factory=dict)
     error: str = ""
+    obstacle_collision: bool = False
+    min_obstacle_clearance_m: float = math.inf
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        for k in ("duration_s", "min_clearance_m", "first_collision_s"):
+        for k in ("duration_s", "min_clearance_m", "first_collision_s", "min_obstacle_clearance_m"):
             if d[k] is not None:
                 d[k] = round(float(d[k]), 4)
         d["compute_ms_mean"] = {k: round(float(v), 3) for k, v in self.compute_ms_mean.items()}
         if not math.isfinite(self.min_clearance_m):
             d["min_clearance_m"] = None   # no pedestrian, or the run failed: JSON has no inf
+        if not math.isfinite(self.min_obstacle_clearance_m):
+            d["min_obstacle_clearance_m"] = None   # no static obstacle
         if not self.error:
             del d["error"]
         return d
@@ -91,6 +97,7 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
     out = {
         "runs": len(records),
         "collision_runs": sum(1 for r in records if r.collided),
+        "obstacle_collision_runs": sum(1 for r in records if r.obstacle_collision),
         "timeouts": sum(1 for r in records if r.outcome == TIMEOUT),
         "errors": sum(1 for r in records if r.outcome == ERROR),
         "finished": int(durations.size),

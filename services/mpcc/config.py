@@ -85,6 +85,10 @@ class MpccConfig:
     # False: no predictions = no pedestrians (a planner used without any predictor)
     predictions_required: bool = True
     safety_margin_m: float = bounded(0.02, 0.0, 1.0)          # added to r + r_obs in the constraints only
+    # static obstacles (the path's): half-space slots per stage for the nearest ones, and the
+    # margin kept beyond the robot's radius
+    static_obstacle_slots: int = bounded(2, 0, 16)
+    static_margin_m: float = bounded(0.05, 0.0, 1.0)
     # prediction uncertainty: the constraints also keep this many standard deviations of each
     # predicted position (most uncertain axis, from the predictions' covariances), capped
     uncertainty_sigmas: float = bounded(1.0, 0.0, 10.0)

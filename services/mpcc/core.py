@@ -14,6 +14,11 @@
   b = A^T (o_k - A (r + r_obs)), A^T p_k <= b with pbar_k the shifted previous plan; the nearest
   `max_pedestrians` pedestrians by predicted distance; unused slots are dummies (A = 0).
 - Road: n_k^T p_k within +-(road_width/2 - r) of the reference path, linearised at pbar_k.
+- Static obstacles (the path's, common.world): per stage, for the `static_obstacle_slots` nearest
+  to pbar_k, the half-space through the nearest boundary point q with the outward normal n,
+  n^T p_k >= n^T q + r + static_margin_m (a convex obstacle lies entirely on the other side);
+  unused slots are dummies. Solved in a second problem built with these rows the first time a
+  path has obstacles, so that a world without them solves exactly the problem it did before.
 - Safety: a failed solve, a non-finite or infeasible plan is never sent; the robot brakes along
   the last feasible plan (curvature kept, deceleration `robot.brake_accel_mps2`; braking.py).
   Predictions older than `predictions_max_age_s`, lost after having been present, or never
@@ -34,6 +39,7 @@ from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
+from common.world import Obstacle, nearest, parse_obstacles
 from services.mpcc.braking import Braking, LastPlan
 from services.mpcc.config import MpccConfig
 from services.mpcc.model import NX, PathWindow, Rollout, project_points
@@ -96,6 +102,9 @@ class Mpcc:
         self.problem = OcpProblem(config, self.h)
         self.layout = self.problem.L
         self.solver = make_solver(self.problem, config)
+        self._static_solver: tuple | None = None    # (problem, solver) with static half-spaces
+        self._static_key: list | None = None
+        self._static: tuple[Obstacle, ...] = ()
         self._roll = Rollout(self.N, self.h)
         self._braking = Braking(config, world, self._roll)
         self._ref_cache: tuple | None = None
@@ -213,18 +222,24 @@ class Mpcc:
         centre = np.einsum("kd,kd->k", nrm, foot)
         ped_a, ped_b, used = self._collision_params(peds, peds_margin, ped_r, pbar, x0)
         extra["n_peds"] = int(used)
-        p = self.layout.pack(
+        static = self._static_obstacles(path)
+        problem, solver, static_a, static_b = self.problem, self.solver, None, None
+        if static and c.static_obstacle_slots > 0:
+            problem, solver = self._with_static()
+            static_a, static_b = self._static_params(static, pbar, x0)
+        p = problem.L.pack(
             weights=[wts.contour_guidance if method == "guidance" else wts.contour,
                      wts.lag, wts.velocity, wts.acceleration, wts.angular_velocity],
             s_start_m=win.s_start_m, knots_p_m=win.knots_p, knots_t=win.knots_t, v_ref_mps=v_ref,
-            road_n=nrm, road_lo_m=centre - half, road_hi_m=centre + half, ped_a=ped_a, ped_b=ped_b)
+            road_n=nrm, road_lo_m=centre - half, road_hi_m=centre + half, ped_a=ped_a, ped_b=ped_b,
+            static_a=static_a, static_b=static_b)
         kk = np.arange(N + 1)
         v0 = x0[3]
         v_lo = np.minimum(self.robot.v_min_mps, v0 + self.robot.accel_max_mps2 * h * kk)
         v_hi = np.maximum(v_cap, v0 + self.robot.accel_min_mps2 * h * kk)
         lbw, ubw = self.problem.bounds(x0, v_lo, v_hi, self.robot)
         # ---------------- solve
-        out = self.solver.solve(w0, p, lbw, ubw)
+        out = solver.solve(w0, p, lbw, ubw)
         extra["solve_ms"] = out.solve_ms
         extra["iterations"] = out.iterations
         extra["solver_status"] = out.status
@@ -237,7 +252,7 @@ class Mpcc:
         check = self._check(out.w, x0, peds, ped_r)
         extra_it = 0
         while check[0] == "violates" and extra_it < c.max_extra_iterations:
-            more = self.solver.solve(out.w, p, lbw, ubw)
+            more = solver.solve(out.w, p, lbw, ubw)
             extra_it += 1
             extra["solve_ms"] += more.solve_ms
             if not more.ok:
@@ -373,6 +388,52 @@ class Mpcc:
         margin = np.minimum(c.uncertainty_sigmas * pred.position_std_at(times), c.uncertainty_margin_max_m)
         ok = np.all(np.isfinite(pos.reshape(pos.shape[0], -1)), axis=1) & np.all(np.isfinite(margin), axis=1)
         return pos[ok], margin[ok], radius, unknown, age
+
+    def _static_obstacles(self, path: ReferencePath) -> tuple[Obstacle, ...]:
+        """The path's static obstacles, parsed once per distinct list."""
+        raw = getattr(path, "obstacles", None) or []
+        if raw != self._static_key:
+            self._static = parse_obstacles(raw)
+            self._static_key = list(raw)
+        return self._static
+
+    def _with_static(self) -> tuple:
+        """The problem and solver with static half-space rows, built on first use."""
+        if self._static_solver is None:
+            pb = OcpProblem(self.config, self.h, self.config.static_obstacle_slots)
+            self._static_solver = (pb, make_solver(pb, self.config))
+        return self._static_solver
+
+    def _static_params(self, static: tuple[Obstacle, ...], pbar: np.ndarray, x0: np.ndarray):
+        """S (N, slots, 2) and c (N, slots) of the half-spaces S^T p_k <= c at the stages' pbar_k
+        for the nearest static obstacles: S = -n, c = -(n^T q + r + static_margin_m), with q the
+        nearest boundary point and n the outward normal there (from q towards pbar_k, or away
+        from it when pbar_k is inside). Unused slots: S = 0, c = 1."""
+        N, slots = self.N, self.config.static_obstacle_slots
+        a = np.zeros((N, slots, 2))
+        b = np.ones((N, slots))
+        near, dist = nearest(static, pbar)                         # (N, m, 2), (N, m)
+        used = min(slots, len(static))
+        order = np.argsort(dist, axis=1, kind="stable")[:, :used]   # (N, used)
+        rows = np.arange(N)[:, None]
+        q, d = near[rows, order], dist[rows, order]                 # (N, used, 2), (N, used)
+        diff = pbar[:, None, :] - q
+        norm = np.linalg.norm(diff, axis=2)
+        n = diff / np.maximum(norm, 1e-12)[..., None] * np.where(d < 0.0, -1.0, 1.0)[..., None]
+        flat = norm <= 1e-9
+        if np.any(flat):
+            # pbar on the boundary: away from the obstacle's centre (disc) or vertex mean
+            centres = np.array([getattr(o, "center_m", None) if hasattr(o, "center_m")
+                                else o.vertices_m.mean(axis=0) for o in static])
+            away = pbar[:, None, :] - centres[order]
+            away_n = np.linalg.norm(away, axis=2, keepdims=True)
+            heading = np.array([math.cos(x0[2]), math.sin(x0[2])])
+            alt = np.where(away_n > 1e-9, away / np.maximum(away_n, 1e-12), -heading)
+            n[flat] = alt[flat]
+        keep = self.robot.radius_m + self.config.static_margin_m
+        a[:, :used] = -n
+        b[:, :used] = -(np.einsum("kjd,kjd->kj", n, q) + keep)
+        return a, b
 
     def _collision_params(self, peds, peds_margin, ped_r, pbar, x0):
         """A (N, n_peds, 2) and b (N, n_peds) of Eq. (4) per stage for the nearest pedestrians,

@@ -35,6 +35,8 @@ predictions_forget_age_s: 6.0  # predictions older than this are not used for co
 unknown_speed_mps: 0.25      # speed cap while pedestrians are unknown [m/s]; 0.5 grazed a pedestrian once in 6 link cuts (docs/faults.md)
 predictions_required: true   # no predictions received yet = pedestrians unknown (speed cap), not an empty road: the predictor or detector may not be up yet; false only without any predictor
 safety_margin_m: 0.02        # added to r + r_obs in the collision constraints (absorbs the RTI linearisation error) [m]
+static_obstacle_slots: 2     # static obstacles (the path's): half-spaces through the nearest boundary points of this many per stage [-]
+static_margin_m: 0.05        # kept beyond the robot's radius from a static obstacle [m]
 uncertainty_sigmas: 1.0      # the constraints also keep this many std devs of each predicted position (Kalman covariance) [-]
 uncertainty_margin_max_m: 0.15  # cap of that margin (the far end of the horizon is re-planned anyway) [m]
 collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]

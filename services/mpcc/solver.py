@@ -10,6 +10,9 @@ u = [a, omega, sigma_road, sigma_coll] (the last two are slacks >= 0, one per st
          lo_k - sigma_r,k <= n_k^T p_{k+1} <= hi_k + sigma_r,k         (road, linearised about the warm start)
          A_kj^T p_{k+1} <= b_kj + sigma_c,k,  j = 1..n_peds            (paper Eq. (4), linearised collision)
       or ||p_{k+1} - o_kj|| >= r + r_obs - sigma_c,k                   (nonconvex option)
+         S_kl^T p_{k+1} <= c_kl + sigma_c,k,  l = 1..n_static          (static obstacles: nearest-point
+                                                                         half-spaces, only in a problem
+                                                                         built with n_static > 0)
          bounds on v, a, omega, sigma >= 0, x_0 = measured state
 
 with e_c, e_l the contouring and lag errors to the window spline r(s):
@@ -44,11 +47,12 @@ BIG = 1e3  # what hpipm is given for "unbounded" (a step in w): CasADi's default
 class Layout:
     """Index bookkeeping of w and of the parameter vector p (numpy slices by name)."""
 
-    def __init__(self, N: int, n_peds: int, segments: int, nonconvex: bool):
+    def __init__(self, N: int, n_peds: int, segments: int, nonconvex: bool, n_static: int = 0):
         self.N, self.n_peds, self.segments, self.nonconvex = N, n_peds, segments, nonconvex
+        self.n_static = n_static
         self.nw = (N + 1) * NX + N * NU
         self.stage = NX + NU
-        self.ng_stage = 2 + n_peds
+        self.ng_stage = 2 + n_peds + n_static
         self.ng = N * (NX + self.ng_stage)
         sizes = [
             ("weights", 5),                       # w_c, w_l, w_v, w_a, w_omega
@@ -61,6 +65,8 @@ class Layout:
             ("road_hi", N),
             ("ped_a", N * n_peds * 2),           # linearised: A; nonconvex: obstacle position o
             ("ped_b", N * n_peds),               # linearised: b; nonconvex: r + r_obs
+            ("static_a", N * n_static * 2),      # static obstacles: S (empty when n_static = 0)
+            ("static_b", N * n_static),          # and c
         ]
         self.p_slices = {}
         off = 0
@@ -94,7 +100,8 @@ class Layout:
 
     def pack(self, *, weights, s_start_m: float, knots_p_m: np.ndarray, knots_t: np.ndarray,
              v_ref_mps: np.ndarray, road_n: np.ndarray, road_lo_m: np.ndarray, road_hi_m: np.ndarray,
-             ped_a: np.ndarray, ped_b: np.ndarray) -> np.ndarray:
+             ped_a: np.ndarray, ped_b: np.ndarray, static_a: np.ndarray | None = None,
+             static_b: np.ndarray | None = None) -> np.ndarray:
         """The parameter vector p of one update (each part flattened row-major):
 
         - weights [w_c, w_l, w_v, w_a, w_omega] of the cost;
@@ -103,11 +110,15 @@ class Layout:
         - v_ref_mps (N+1,): vbar_k, the speed tracked at stage k;
         - road_n (N, 2) unit normals and road_lo_m, road_hi_m (N,) [m]: lo_k <= n_k^T p_{k+1} <= hi_k;
         - ped_a (N, n_peds, 2), ped_b (N, n_peds): A_kj and b_kj of Eq. (4), or with the nonconvex
-          option the obstacle position o_kj [m] and the distance to keep [m].
+          option the obstacle position o_kj [m] and the distance to keep [m];
+        - static_a (N, n_static, 2), static_b (N, n_static): S_kl and c_kl of the static obstacles'
+          half-spaces S^T p <= c (only with n_static > 0).
         """
         parts = {"weights": weights, "s_start": s_start_m, "knots_p": knots_p_m, "knots_t": knots_t,
                  "v_ref": v_ref_mps, "road_n": road_n, "road_lo": road_lo_m, "road_hi": road_hi_m,
-                 "ped_a": ped_a, "ped_b": ped_b}
+                 "ped_a": ped_a, "ped_b": ped_b,
+                 "static_a": np.zeros(0) if static_a is None else static_a,
+                 "static_b": np.zeros(0) if static_b is None else static_b}
         p = np.empty(self.np)
         for name, where in self.p_slices.items():   # the slices cover p: every entry is written
             p[where] = np.ravel(parts[name])
@@ -126,10 +137,13 @@ class SolveOutcome:
 class OcpProblem:
     """The symbolic problem (built once): residuals, constraints and their derivatives."""
 
-    def __init__(self, config: MpccConfig, h_s: float):
+    def __init__(self, config: MpccConfig, h_s: float, n_static: int = 0):
+        """`n_static`: half-space slots per stage for static obstacles (0: none, the problem of
+        a world without them)."""
         self.config = config
         c = config
-        self.L = Layout(c.horizon_steps, c.max_pedestrians, c.spline.segments, c.collision == "nonconvex")
+        self.L = Layout(c.horizon_steps, c.max_pedestrians, c.spline.segments, c.collision == "nonconvex",
+                        n_static)
         L = self.L
         N, M = L.N, L.segments
         w = ca.SX.sym("w", L.nw)
@@ -181,6 +195,12 @@ class OcpProblem:
                     G.append(a[0] * pn[0] + a[1] * pn[1] - b - u[3])
                     lbg.append(-np.inf)
                     ubg.append(0.0)
+            for j in range(L.n_static):
+                i = (k * L.n_static + j)
+                a = P["static_a"][2 * i: 2 * i + 2]
+                G.append(a[0] * pn[0] + a[1] * pn[1] - P["static_b"][i] - u[3])
+                lbg.append(-np.inf)
+                ubg.append(0.0)
         r = ca.vertcat(*res)
         G = ca.vertcat(*G)
         self.lbg = np.array(lbg)

@@ -50,7 +50,7 @@ def assert_command_sane(cmd, world=WorldConfig()):
     assert r.brake_accel_mps2 - 1e-9 <= cmd.accel_mps2 <= r.accel_max_mps2 + 1e-9
 
 
-def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0, predictions=True):
+def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0, predictions=True, road=ROAD):
     """Drive the straight road; returns a log of positions, speeds, statuses. Without `peds_m`
     the road is empty (explicit empty predictions each step); `predictions=False` sends none."""
     mpcc.reset()
@@ -62,7 +62,7 @@ def closed_loop(mpcc, peds_m=None, guidance_fn=None, t_max_s=30.0, predictions=T
         if predictions:
             pred = static_predictions(peds_m if peds_m is not None else np.zeros((0, 2)), t)
         guid = guidance_fn(t) if guidance_fn is not None else None
-        res = mpcc.step(RobotState(t, *x[:4]), pred, ROAD, guid, t)
+        res = mpcc.step(RobotState(t, *x[:4]), pred, road, guid, t)
         assert_command_sane(res.command)
         log["p"].append(x[:2].copy())
         log["v"].append(x[3])
@@ -99,6 +99,28 @@ def test_static_pedestrian_on_the_path_is_passed_with_clearance(mpcc, seed):
     clearance = np.min(np.linalg.norm(log["p"] - ped[0], axis=1)) - D_NEED
     assert clearance >= 0.0
     assert log["x_final"][0] > 25.0, "the pedestrian was not passed"
+
+
+@pytest.mark.parametrize("y_m", [0.25, -0.35])
+def test_static_obstacles_are_kept_clear_of_by_their_half_spaces(y_m):
+    """A pillar just beside the centre line and a box reaching into the road: LMPCC drives
+    around both with the robot's disc clear of them (margin 0.05 m), and a world without
+    obstacles never builds the problem with their rows."""
+    from common.world import clearance_m, parse_obstacles
+    obstacles = [{"disc": [8.0, y_m], "radius_m": 0.4},
+                 {"polygon": [[16.0, -3.0], [18.0, -3.0], [18.0, -0.3], [16.0, -0.3]]}]
+    road = replace(ROAD, obstacles=obstacles)
+    m = Mpcc(load_config(), WorldConfig())
+    closed_loop(m, t_max_s=3.0)
+    assert m._static_solver is None                       # no obstacles: the plain problem only
+    log = closed_loop(m, road=road)
+    gap = clearance_m(parse_obstacles(obstacles), log["p"], 0.325)
+    assert gap.min() >= 0.0, f"overlap {gap.min():.3f} m"
+    assert log["x_final"][0] > 25.0
+    assert all(s in ("ok", "escape") for s in log["status"])
+    assert np.sign(log["p"][np.argmin(np.abs(log["p"][:, 0] - 8.0)), 1]) == -np.sign(y_m)
+    assert log["p"][np.argmin(np.abs(log["p"][:, 0] - 17.0)), 1] > -0.3 + 0.325
+    print(f"static obstacles: least gap {gap.min():.3f} m")
 
 
 def test_pedestrian_overlapping_the_robot_gets_a_defined_answer(mpcc):

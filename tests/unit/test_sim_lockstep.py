@@ -89,3 +89,32 @@ def test_planners_reused_with_reset():
     sim.run(0)
     sim.run(1)
     assert planners.nodes[0] is node     # it has reset(): built once
+
+
+@pytest.mark.parametrize("obstacle, gap_m", [
+    ({"disc": [10.0, 0.6], "radius_m": 0.3}, -0.025),                       # overlaps by 2.5 cm
+    ({"polygon": [[9.0, 0.4], [11.0, 0.4], [11.0, 1.0], [9.0, 1.0]]}, 0.075),  # 7.5 cm beside it
+])
+def test_a_static_obstacle_collision_is_the_robots_disc_overlapping_it(obstacle, gap_m):
+    sc = scenario_from_dict({"name": "one-obstacle", "obstacles": [obstacle]})
+    result, _ = run_once(sc, "straight", 0, options=SimOptions(oracle_predictions=True))
+    rec = result.record
+    assert np.allclose(result.robot_states[:, 1], 0.0)
+    assert rec.min_obstacle_clearance_m == pytest.approx(gap_m, abs=1e-4)   # states 0.05 s apart
+    assert rec.obstacle_collision == (gap_m < 0) and not rec.collided
+    assert rec.outcome == SUCCESS         # the run goes on, as for a pedestrian collision
+
+
+def test_guidance_mpcc_drives_through_the_pillar_scenario_without_touching_an_obstacle():
+    """tests/system/pillars.yaml (a pillar on the centre line, a box at the edge, 8 random
+    pedestrians) through the codec: the obstacles travel in the mission and the path."""
+    sc = load_scenario("tests/system/pillars.yaml")
+    result, sim = run_once(sc, "guidance", 0, options=SimOptions(through_codec=True))
+    sim.close()
+    rec = result.record
+    assert rec.outcome == SUCCESS and not rec.obstacle_collision
+    assert rec.min_obstacle_clearance_m > 0.0
+    # it went round the pillar, not through: beside x = 8 it was off the centre line
+    xs = result.robot_states[:, 0]
+    assert abs(result.robot_states[np.argmin(np.abs(xs - 8.0)), 1]) > 0.4 + 0.325
+    print(f"pillars-8 seed 0: {rec.duration_s} s, least obstacle gap {rec.min_obstacle_clearance_m:.3f} m")

@@ -67,3 +67,15 @@ def test_base_step_is_gcd_of_periods_capped():
     assert base_step_s([5.0], 0.05) == pytest.approx(0.05)     # 0.2 / 4
     assert base_step_s([3.0], 0.05) == pytest.approx(1 / 21)   # 1/3 split in 7 steps of 0.0476
     assert base_step_s([20.0, 15.0], 0.05) == pytest.approx(1 / 60)
+
+
+def test_aggregate_counts_obstacle_collision_runs_and_the_record_says_so():
+    recs = [RunRecord(0, SUCCESS, 12.0, 0.2, False, obstacle_collision=True,
+                      min_obstacle_clearance_m=-0.01),
+            RunRecord(1, SUCCESS, 12.5, 0.3, False, min_obstacle_clearance_m=0.2),
+            RunRecord(2, SUCCESS, 13.0, 0.3, False)]
+    agg = aggregate(recs, {})
+    assert agg["obstacle_collision_runs"] == 1 and agg["collision_runs"] == 0
+    d = [r.to_dict() for r in recs]
+    assert d[0]["obstacle_collision"] is True and d[0]["min_obstacle_clearance_m"] == -0.01
+    assert d[2]["min_obstacle_clearance_m"] is None          # no obstacles: JSON null
