@@ -165,8 +165,8 @@ def clearance_m(obstacles: tuple[Obstacle, ...], points_m: np.ndarray, radius_m:
     return nearest(obstacles, p)[1].min(axis=1) - float(radius_m)
 
 
-def segment_distances(obstacles: tuple[Obstacle, ...], a_m: np.ndarray, b_m: np.ndarray
-                      ) -> np.ndarray:
+def segment_distances(obstacles: tuple[Obstacle, ...], a_m: np.ndarray, b_m: np.ndarray,
+                      cutoff_m: float | None = None) -> np.ndarray:
     """For each segment a -> b ((M, 2) each) and obstacle (m): the minimum over the segment of the
     signed distance to the obstacle (M, m) [m]: the gap when the segment stays outside, minus the
     deepest penetration when it enters (a segment of zero length is its point).
@@ -175,6 +175,10 @@ def segment_distances(obstacles: tuple[Obstacle, ...], a_m: np.ndarray, b_m: np.
     is max_i n_i.(p - a_i) over the edges i, piecewise linear along the segment, so its minimum
     is at an end or where two edge lines cross; when that minimum is positive the segment misses
     the polygon and the gap is the least end-point-to-edge distance of the two.
+
+    With `cutoff_m`, a polygon's distance is computed exactly only for the segments that come
+    within `cutoff_m` of its bounding disc; for the others a lower bound >= `cutoff_m` is given
+    (enough for a test "distance >= cutoff", at a fraction of the cost).
     """
     a = np.asarray(a_m, dtype=float).reshape(-1, 2)
     b = np.asarray(b_m, dtype=float).reshape(-1, 2)
@@ -188,28 +192,44 @@ def segment_distances(obstacles: tuple[Obstacle, ...], a_m: np.ndarray, b_m: np.
             q = a + u[:, None] * e
             out[:, j] = np.linalg.norm(q - ob.center_m, axis=1) - ob.radius_m
             continue
-        v, normals = ob.edges
-        c = np.einsum("ni,mni->mn", normals, a[:, None, :] - v[None])       # (M, n) at u = 0
-        k = e @ normals.T                                                   # (M, n) slope in u
-        # crossings of edge lines i and j: c_i + u k_i = c_j + u k_j
-        dk = k[:, :, None] - k[:, None, :]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u_x = (c[:, None, :] - c[:, :, None]) / dk
-        u_x = np.where(np.isfinite(u_x), np.clip(u_x, 0.0, 1.0), 0.0).reshape(M, -1)
-        u_all = np.concatenate([np.zeros((M, 1)), np.ones((M, 1)), u_x], axis=1)   # (M, U)
-        g = np.max(c[:, None, :] + u_all[..., None] * k[:, None, :], axis=2).min(axis=1)
-        inside = g <= 0.0
-        if np.all(inside):
-            out[:, j] = g
+        if cutoff_m is not None:
+            centre = ob.vertices_m.mean(axis=0)
+            reach = float(np.max(np.linalg.norm(ob.vertices_m - centre, axis=1)))
+            u = np.clip(np.einsum("mi,mi->m", centre - a, e) / np.maximum(ee, 1e-12), 0.0, 1.0)
+            bound = np.linalg.norm(a + u[:, None] * e - centre, axis=1) - reach
+            near_rows = bound < cutoff_m
+            out[:, j] = bound
+            if np.any(near_rows):
+                out[near_rows, j] = _polygon_segment_distance(ob, a[near_rows], b[near_rows])
             continue
-        # outside: least distance between the segment and the polygon's edges (no crossing)
-        w = np.roll(v, -1, axis=0)
-        d = np.minimum.reduce([_point_segment(a[:, None], v[None], w[None]),
-                               _point_segment(b[:, None], v[None], w[None]),
-                               _point_segment(v[None], a[:, None], b[:, None]),
-                               _point_segment(w[None], a[:, None], b[:, None])])   # (M, n)
-        out[:, j] = np.where(inside, g, d.min(axis=1))
+        out[:, j] = _polygon_segment_distance(ob, a, b)
     return out
+
+
+def _polygon_segment_distance(ob: PolygonObstacle, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """segment_distances for one convex polygon and segments a -> b ((M, 2) each): (M,)."""
+    M = a.shape[0]
+    e = b - a
+    v, normals = ob.edges
+    c = np.einsum("ni,mni->mn", normals, a[:, None, :] - v[None])       # (M, n) at u = 0
+    k = e @ normals.T                                                   # (M, n) slope in u
+    # crossings of edge lines i and j: c_i + u k_i = c_j + u k_j
+    dk = k[:, :, None] - k[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_x = (c[:, None, :] - c[:, :, None]) / dk
+    u_x = np.where(np.isfinite(u_x), np.clip(u_x, 0.0, 1.0), 0.0).reshape(M, -1)
+    u_all = np.concatenate([np.zeros((M, 1)), np.ones((M, 1)), u_x], axis=1)   # (M, U)
+    g = np.max(c[:, None, :] + u_all[..., None] * k[:, None, :], axis=2).min(axis=1)
+    inside = g <= 0.0
+    if np.all(inside):
+        return g
+    # outside: least distance between the segment and the polygon's edges (no crossing)
+    w = np.roll(v, -1, axis=0)
+    d = np.minimum.reduce([_point_segment(a[:, None], v[None], w[None]),
+                           _point_segment(b[:, None], v[None], w[None]),
+                           _point_segment(v[None], a[:, None], b[:, None]),
+                           _point_segment(w[None], a[:, None], b[:, None])])   # (M, n)
+    return np.where(inside, g, d.min(axis=1))
 
 
 def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

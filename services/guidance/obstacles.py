@@ -96,13 +96,14 @@ class StateTimeObstacles:
             return np.ones(xyt.shape[0], dtype=bool)
         return np.all(self.static_point_distance(xyt[:, :2]) >= self.static_clearance_m, axis=1)
 
-    def static_segment_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def static_segment_distance(self, a: np.ndarray, b: np.ndarray,
+                                cutoff_m: float | None = None) -> np.ndarray:
         """Least signed distance (M, m) [m] of the xy-projections of segments a -> b ((M, >= 2))
-        to each static obstacle."""
+        to each static obstacle (exact below `cutoff_m`, a lower bound above it)."""
         a = np.asarray(a, dtype=float)
         b = np.asarray(b, dtype=float)
         return segment_distances(self.static, a.reshape(-1, a.shape[-1])[:, :2],
-                                 b.reshape(-1, b.shape[-1])[:, :2])
+                                 b.reshape(-1, b.shape[-1])[:, :2], cutoff_m)
 
     def static_segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(M,) True where the xy-projection of a -> b keeps `static_clearance_m` from every
@@ -110,7 +111,8 @@ class StateTimeObstacles:
         a = np.asarray(a, dtype=float).reshape(-1, 3)
         if not self.static:
             return np.ones(a.shape[0], dtype=bool)
-        return np.all(self.static_segment_distance(a, b) >= self.static_clearance_m, axis=1)
+        return np.all(self.static_segment_distance(a, b, self.static_clearance_m)
+                      >= self.static_clearance_m, axis=1)
 
     @property
     def steps(self) -> int:

@@ -212,9 +212,10 @@ def start_visible(obstacles: StateTimeObstacles, start_xyt: np.ndarray, xyt: np.
     connection from the start failing."""
     free = np.ones(xyt.shape[0], dtype=bool)
     if obstacles.static:
-        d = obstacles.static_segment_distance(np.broadcast_to(start_xyt, xyt.shape), xyt)
         d0 = obstacles.static_point_distance(start_xyt[None, :2])[0]
         threshold = np.minimum(obstacles.static_clearance_m, d0 - 1e-6)
+        d = obstacles.static_segment_distance(np.broadcast_to(start_xyt, xyt.shape), xyt,
+                                              obstacles.static_clearance_m)
         free &= np.all(d >= threshold[None], axis=1)
     if obstacles.count == 0:
         return free

@@ -133,7 +133,7 @@ class UvdComparator(TopologyComparator):
             return np.zeros(m, dtype=bool)
         a = np.broadcast_to(pa[None, :, :2], (m, k, 2)).reshape(-1, 2)
         b = pb[..., :2].reshape(-1, 2)
-        d = obstacles.static_segment_distance(a, b).min(axis=1)
+        d = obstacles.static_segment_distance(a, b, obstacles.static_clearance_m).min(axis=1)
         moving = np.sum((b - a) ** 2, axis=1) > 1e-12
         return ((d < obstacles.static_clearance_m) & moving).reshape(m, k).any(axis=1)
 

@@ -62,3 +62,16 @@ def test_segment_distances_are_the_least_signed_distance_along_the_segment():
     pts = a[:, None] + u[None, :, None] * (b - a)[:, None]
     brute = nearest(obs, pts.reshape(-1, 2))[1].reshape(a.shape[0], -1, 2).min(axis=1)
     np.testing.assert_allclose(d, brute, atol=1e-3)
+
+
+def test_segment_distances_with_a_cutoff_are_exact_below_it_and_bounds_above():
+    from common.world import segment_distances
+    obs = parse_obstacles([BOX, {"disc": [8, 0.0], "radius_m": 0.4}])
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(0, 25, (500, 2)), rng.uniform(0, 25, (500, 2))
+    exact = segment_distances(obs, a, b)
+    cut = segment_distances(obs, a, b, cutoff_m=0.5)
+    below = exact < 0.5
+    np.testing.assert_allclose(cut[below], exact[below])
+    assert np.all(cut[~below] >= 0.5) and np.all(cut <= exact + 1e-12)
+    assert below[:, 0].any() and (~below[:, 0]).any()
