@@ -39,7 +39,7 @@ from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
                              RobotState, VelocityCommand)
-from common.world import Obstacle, nearest, parse_obstacles
+from common.world import DiscObstacle, Obstacle, nearest, parse_obstacles
 from services.mpcc.braking import Braking, LastPlan
 from services.mpcc.config import MpccConfig
 from services.mpcc.model import NX, PathWindow, Rollout, project_points
@@ -226,7 +226,7 @@ class Mpcc:
         problem, solver, static_a, static_b = self.problem, self.solver, None, None
         if static and c.static_obstacle_slots > 0:
             problem, solver = self._with_static()
-            static_a, static_b = self._static_params(static, pbar, x0)
+            static_a, static_b = self._static_params(static, pbar, x0, nrm)
         p = problem.L.pack(
             weights=[wts.contour_guidance if method == "guidance" else wts.contour,
                      wts.lag, wts.velocity, wts.acceleration, wts.angular_velocity],
@@ -397,6 +397,12 @@ class Mpcc:
             self._static_key = list(raw)
         return self._static
 
+    def prepare_static(self) -> None:
+        """Build the problem with static half-space rows now (a service does at start, so that
+        the first path with obstacles does not stall an update by the build)."""
+        if self.config.static_obstacle_slots > 0:
+            self._with_static()
+
     def _with_static(self) -> tuple:
         """The problem and solver with static half-space rows, built on first use."""
         if self._static_solver is None:
@@ -404,11 +410,19 @@ class Mpcc:
             self._static_solver = (pb, make_solver(pb, self.config))
         return self._static_solver
 
-    def _static_params(self, static: tuple[Obstacle, ...], pbar: np.ndarray, x0: np.ndarray):
+    def _static_params(self, static: tuple[Obstacle, ...], pbar: np.ndarray, x0: np.ndarray,
+                       road_n: np.ndarray):
         """S (N, slots, 2) and c (N, slots) of the half-spaces S^T p_k <= c at the stages' pbar_k
         for the nearest static obstacles: S = -n, c = -(n^T q + r + static_margin_m), with q the
-        nearest boundary point and n the outward normal there (from q towards pbar_k, or away
-        from it when pbar_k is inside). Unused slots: S = 0, c = 1."""
+        nearest boundary point and n the outward normal there (from q towards pbar_k). Unused
+        slots: S = 0, c = 1.
+
+        A pbar_k inside an obstacle (a warm start through it) takes the sideways half-space
+        instead: n = the road's normal at pbar_k (`road_n`), towards the side of the obstacle's
+        centre that pbar_k is on (left on a tie), q the obstacle's extreme point along n. Why: the
+        nearest-point normals of the stages inside point backwards for some and forwards for
+        others, and no plan meets both, so the slack let a plan run straight through a box
+        across the road; the sideways half-spaces agree and lead round it."""
         N, slots = self.N, self.config.static_obstacle_slots
         a = np.zeros((N, slots, 2))
         b = np.ones((N, slots))
@@ -419,17 +433,24 @@ class Mpcc:
         q, d = near[rows, order], dist[rows, order]                 # (N, used, 2), (N, used)
         diff = pbar[:, None, :] - q
         norm = np.linalg.norm(diff, axis=2)
-        n = diff / np.maximum(norm, 1e-12)[..., None] * np.where(d < 0.0, -1.0, 1.0)[..., None]
-        flat = norm <= 1e-9
-        if np.any(flat):
-            # pbar on the boundary: away from the obstacle's centre (disc) or vertex mean
-            centres = np.array([getattr(o, "center_m", None) if hasattr(o, "center_m")
-                                else o.vertices_m.mean(axis=0) for o in static])
-            away = pbar[:, None, :] - centres[order]
-            away_n = np.linalg.norm(away, axis=2, keepdims=True)
-            heading = np.array([math.cos(x0[2]), math.sin(x0[2])])
-            alt = np.where(away_n > 1e-9, away / np.maximum(away_n, 1e-12), -heading)
-            n[flat] = alt[flat]
+        n = diff / np.maximum(norm, 1e-12)[..., None]
+        centres = np.array([o.center_m if isinstance(o, DiscObstacle) else o.vertices_m.mean(axis=0)
+                            for o in static])
+        side = (d < 0.0) | (norm <= 1e-9)
+        if np.any(side):
+            off = np.einsum("kjd,kd->kj", pbar[:, None, :] - centres[order], road_n)
+            sign = np.where(off < 0.0, -1.0, 1.0)
+            lateral = road_n[:, None, :] * sign[..., None]            # (N, used, 2)
+            n = np.where(side[..., None], lateral, n)
+            for j, ob in enumerate(static):
+                pick = side & (order == j)
+                if not np.any(pick):
+                    continue
+                if isinstance(ob, DiscObstacle):
+                    q[pick] = ob.center_m + ob.radius_m * n[pick]
+                else:
+                    ext = np.argmax(n[pick] @ ob.vertices_m.T, axis=1)
+                    q[pick] = ob.vertices_m[ext]
         keep = self.robot.radius_m + self.config.static_margin_m
         a[:, :used] = -n
         b[:, :used] = -(np.einsum("kjd,kjd->kj", n, q) + keep)

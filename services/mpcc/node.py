@@ -43,6 +43,7 @@ class MpccNode(Node):
         self.rate_hz = config.rate_hz
         self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.core = Mpcc(config, world)
+        self.core.prepare_static()     # at start, not at the first path with obstacles
         self._extra: dict = {"method": "none", "status": "no-state"}
         self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0, "no_path": 0}
         self._approach: tuple = (None, None)   # (path, its Polyline) of _stop_approach

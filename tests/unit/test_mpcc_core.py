@@ -101,11 +101,12 @@ def test_static_pedestrian_on_the_path_is_passed_with_clearance(mpcc, seed):
     assert log["x_final"][0] > 25.0, "the pedestrian was not passed"
 
 
-@pytest.mark.parametrize("y_m", [0.25, -0.35])
+@pytest.mark.parametrize("y_m", [0.25, -0.35, 0.0])
 def test_static_obstacles_are_kept_clear_of_by_their_half_spaces(y_m):
-    """A pillar just beside the centre line and a box reaching into the road: LMPCC drives
+    """A pillar beside or on the centre line and a box reaching into the road: LMPCC drives
     around both with the robot's disc clear of them (margin 0.05 m), and a world without
-    obstacles never builds the problem with their rows."""
+    obstacles never builds the problem with their rows. On the centre line the path's warm
+    start runs through the pillar: the sideways half-spaces lead round it (to the left)."""
     from common.world import clearance_m, parse_obstacles
     obstacles = [{"disc": [8.0, y_m], "radius_m": 0.4},
                  {"polygon": [[16.0, -3.0], [18.0, -3.0], [18.0, -0.3], [16.0, -0.3]]}]
@@ -118,7 +119,8 @@ def test_static_obstacles_are_kept_clear_of_by_their_half_spaces(y_m):
     assert gap.min() >= 0.0, f"overlap {gap.min():.3f} m"
     assert log["x_final"][0] > 25.0
     assert all(s in ("ok", "escape") for s in log["status"])
-    assert np.sign(log["p"][np.argmin(np.abs(log["p"][:, 0] - 8.0)), 1]) == -np.sign(y_m)
+    y_at_pillar = log["p"][np.argmin(np.abs(log["p"][:, 0] - 8.0)), 1]
+    assert np.sign(y_at_pillar) == (-np.sign(y_m) if y_m else 1.0)   # on the centre line: left
     assert log["p"][np.argmin(np.abs(log["p"][:, 0] - 17.0)), 1] > -0.3 + 0.325
     print(f"static obstacles: least gap {gap.min():.3f} m")
 

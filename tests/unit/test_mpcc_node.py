@@ -70,3 +70,28 @@ def test_node_overrides_and_bad_override():
     assert node.rate_hz == 10.0 and node.config.solver == "sqp"
     with pytest.raises(ConfigError, match="max_pedestrians"):
         build_node(max_pedestrians=-1)
+
+
+def test_node_builds_the_obstacle_problem_at_start_and_plans_around_a_box():
+    """The service builds the problem with static half-spaces when it starts (not mid-mission),
+    and a path with a box across its centre line gets a plan that bends round it."""
+    from dataclasses import replace
+
+    from common.world import clearance_m, parse_obstacles
+    node = build_node()
+    assert node.core._static_solver is not None
+    assert build_node(static_obstacle_slots=0).core._static_solver is None
+    box = [{"polygon": [[3.0, -0.5], [4.0, -0.5], [4.0, 0.5], [3.0, 0.5]]}]
+    bus = Bus(through_codec=True)
+    plans = []
+    bus.subscribe(keys.MPCC_PLAN, plans.append)
+    ctx = BusContext(node, bus)
+    bus.publish(keys.PATH_REFERENCE, replace(ROAD, obstacles=box))
+    for k in range(3):
+        bus.publish(keys.ROBOT_STATE, RobotState(0.05 * k, 0.0, 0.0, 0.0, 2.0))
+        bus.publish(keys.PEDS_PREDICTIONS, empty_predictions(0.05 * k))
+        ctx.tick(0.05 * k)
+    states = plans[-1].states
+    assert plans[-1].status == "ok"
+    assert states[-1, 0] > 3.0 and states[-1, 1] > 0.5 + 0.325   # beside the box, on its left
+    assert clearance_m(parse_obstacles(box), states[:, :2], 0.325).min() > 0.0
