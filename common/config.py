@@ -74,7 +74,7 @@ def _convert(value: Any, tp: Any, path: str, meta: dict) -> Any:
             item_tp = args[0] if args else Any
             items = [_convert(v, item_tp, f"{path}[{i}]", meta) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
-    if origin is dict:
+    if origin is dict or tp is dict:
         if not isinstance(value, dict):
             raise ConfigError(path, f"expected a mapping, got {type(value).__name__}")
         vt = args[1] if len(args) == 2 else Any

@@ -124,6 +124,14 @@ class MissionResult:
     plans: list = field(default_factory=list)
 
 
+def _robot_xy_vel(observer: RunObserver) -> tuple:
+    """The last judged robot position [m] and velocity [m/s] (None, None before the first)."""
+    if not observer.states:
+        return None, None
+    x, y, heading, v = observer.states[-1][:4]
+    return np.array([x, y]), v * np.array([math.cos(heading), math.sin(heading)])
+
+
 def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int, *,
                 world: WorldConfig | None = None, detection_rate_hz: float = 20.0,
                 path_period_s: float = 1.0, ready_timeout_s: float = 90.0,
@@ -172,12 +180,13 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
 
     if on_start is not None:
         on_start(ready_s)
-    peds = scenario.instantiate(seed)
+    peds = scenario.instantiate(seed, world)
     ids = (np.arange(peds.count, dtype=np.int64) if with_ids
            else np.full(peds.count, -1, dtype=np.int64))
     t0 = time.time()
     mission = scenario.mission(world.v_ref_mps, t0, f"{scenario.name}-{seed}-{t0:.3f}")
-    observer = RunObserver(peds, scenario.waypoints_m, t0, scenario.time_limit_s, world)
+    observer = RunObserver(peds, scenario.waypoints_m, t0, scenario.time_limit_s, world,
+                           success_x_m=scenario.success_x_m)
     states_inbox.take()          # states from before t0 are not part of the run
     period_s = 1.0 / detection_rate_hz
     start_mono = time.monotonic()
@@ -196,6 +205,8 @@ def run_mission(group: ServiceGroup, link: Client, scenario: Scenario, seed: int
         for s in sorted(states, key=lambda s: s.stamp_s):
             observer.add_state(s)
         if mono >= start_mono + slot * period_s:
+            # reacting pedestrians (sim/pedestrians.py) see the robot's last judged state
+            peds.step(t, *_robot_xy_vel(observer))
             det_ids, det_xy = ids, peds.detect(t)
             if extra_detections is not None:
                 robot_xy = np.asarray(observer.states[-1][:2]) if observer.states else None

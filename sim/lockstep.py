@@ -4,6 +4,8 @@ One run of a scenario with a method and a seed:
 
 - every node (robot bridge, predictor, planners) is the same `Node` the service runs, built by its
   `build_node`, wrapped in a `BusContext` and ticked whenever it is due at its own `rate_hz`;
+- the pedestrians are the scenario's model (sim/pedestrians.py); a reacting model is stepped at
+  every base step with the true robot position and velocity of the previous step;
 - the simulation gives the robot bridge the scenario's reference path as a mission at t = 0
   (`Scenario.mission`, end 'pass'), which the bridge publishes; it publishes the pedestrians'
   detections
@@ -14,8 +16,8 @@ One run of a scenario with a method and a seed:
   against the true pedestrians by `sim.judge.RunJudge`, the judge of real-time missions too: a
   centre distance below robot radius + pedestrian radius is a collision (the run goes on, as
   the paper counts runs with collisions);
-- the run succeeds at the first step at which the robot is past the end of the reference path and
-  times out at the scenario's time limit.
+- the run succeeds at the first step at which the robot is past the end of the reference path (or
+  past the scenario's `success_x_m`) and times out at the scenario's time limit.
 
 Order inside one step at time t: the robot bridge integrates the robot up to t and publishes its
 state; the simulation checks collisions and success at t and publishes detections; then the
@@ -135,7 +137,7 @@ class LockstepSim:
         """One run with seed `seed`; `stop_at_s` ends it early (for plots of one instant)."""
         opt, world = self.options, self.world
         self.planners.reset(seed)
-        peds = self.scenario.instantiate(seed)
+        peds = self.scenario.instantiate(seed, world)
         bus = Bus(through_codec=opt.through_codec)
         self._close_own()
         self._own = self._bridge_and_predictor()
@@ -171,7 +173,9 @@ class LockstepSim:
         compute: dict[str, list] = {name: [] for name in order if name not in _NOT_TIMED}
         ids = np.arange(peds.count, dtype=np.int64)
         # no interpolation: the true state is judged at every base step (<= max_step_s)
-        judge = RunJudge(peds, self.scenario.waypoints_m, self.scenario.time_limit_s, world)
+        judge = RunJudge(peds, self.scenario.waypoints_m, self.scenario.time_limit_s, world,
+                         success_x_m=self.scenario.success_x_m)
+        robot_xy, robot_vel = None, None    # the robot as the pedestrians last saw it
 
         for k in range(last_step + 1):
             t = round(k * step, 9)   # no float drift in the stamps (k * 0.01 exactly)
@@ -180,6 +184,11 @@ class LockstepSim:
             if k % every["robot_bridge"] == 0:
                 self.contexts["robot_bridge"].tick(t)
             truth = robot.state(t)
+            # reacting pedestrians move from the last step to t seeing the robot of that step
+            peds.step(t, robot_xy, robot_vel)
+            robot_xy = np.array([truth.x_m, truth.y_m])
+            robot_vel = truth.v_mps * np.array([math.cos(truth.heading_rad),
+                                                math.sin(truth.heading_rad)])
             judge.observe(t, (truth.x_m, truth.y_m, truth.heading_rad, truth.v_mps,
                               truth.omega_radps))
             if judge.done or k == last_step:

@@ -1,7 +1,8 @@
-"""Scenarios of EXPERIMENTS.md (built-in names and YAML scenario files) and pedestrian motion.
+"""Scenarios of EXPERIMENTS.md (built-in names and YAML scenario files).
 
 A `Scenario` is the validated file contents; `Scenario.instantiate(seed)` draws one run's
-pedestrians (`PedestrianSet`) and the run's detection-noise generator. Run i of a bench with
+pedestrians (a model of sim/pedestrians.py: `PedestrianSet` at constant velocity, or
+`SocialForcePedestrians`) and the run's detection-noise generator. Run i of a bench with
 base seed S uses seed S + i, so every method sees the same pedestrians in run i.
 """
 from __future__ import annotations
@@ -11,9 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import DEFAULT_ROAD_M, ConfigError, bounded, load, load_yaml
+from common.config import DEFAULT_ROAD_M, ConfigError, WorldConfig, bounded, load, load_yaml
 from common.geometry import Polyline
 from common.messages import Mission
+from common.world import parse_obstacles
+from sim.pedestrians import (PEDESTRIAN_MODELS, PedestrianSet, SocialForceParams,
+                             SocialForcePedestrians, wall_segments)
+
+__all__ = ["PedestrianSet", "SocialForcePedestrians", "Scenario", "load_scenario"]
 
 # The benchmark's protocol (EXPERIMENTS.md) for the robot bridge: a run ends past the end of the
 # path or at the time limit, so the bridge aborts for neither a stall nor missing commands
@@ -45,6 +51,15 @@ class RandomPedestrians:
     start_region: Region = field(default_factory=lambda: Region((2.0, 20.0), (-3.0, 3.0)))
     goal_region: Region = field(default_factory=lambda: Region((2.0, 20.0), (-3.0, 3.0)))
     speed_mps: float | tuple[float, float] = 0.7
+    # goal x = start x + goal_dx_m (goal_region.x unused) when given: a walk of a set length
+    goal_dx_m: float | None = None
+
+    def validate(self, prefix: str) -> None:
+        if not isinstance(self.speed_mps, float):
+            lo, hi = self.speed_mps
+            if not 0 <= lo <= hi:
+                raise ConfigError(f"{prefix}.speed_mps" if prefix else "speed_mps",
+                                  f"[{lo}, {hi}] is not a range of speeds")
 
 
 @dataclass(frozen=True)
@@ -59,6 +74,15 @@ class Scenario:
     random: RandomPedestrians | None = None
     start_jitter_m: tuple[float, float] = (0.0, 0.0)
     detection_noise_std_m: float = bounded(0.05, 0.0, 10.0)
+    # further groups of random pedestrians, drawn after `random` (e.g. the corridor's two flows)
+    random_groups: list[RandomPedestrians] = field(default_factory=list)
+    pedestrian_model: str = "constant_velocity"      # constant_velocity | social_force
+    social_force: SocialForceParams = field(default_factory=SocialForceParams)
+    walls: bool = False          # the road edges are walls that repel social-force pedestrians
+    obstacles: list[dict] = field(default_factory=list)
+    # success once the robot's x exceeds this [m] (a finish line before the path's end); None:
+    # success past the end of the reference path
+    success_x_m: float | None = None
 
     def validate(self, prefix: str) -> None:
         if len(self.reference_path) < 2:
@@ -69,6 +93,16 @@ class Scenario:
             lo, hi = self.random.speed_mps
             if not 0 <= lo <= hi:
                 raise ConfigError("random.speed_mps", f"[{lo}, {hi}] is not a range of speeds")
+        if self.pedestrian_model not in PEDESTRIAN_MODELS:
+            raise ConfigError("pedestrian_model", f"{self.pedestrian_model!r} is not one of "
+                                                  f"{', '.join(PEDESTRIAN_MODELS)}")
+        parse_obstacles(self.obstacles)
+        if self.success_x_m is not None and not np.isfinite(self.success_x_m):
+            raise ConfigError("success_x_m", "must be a finite number")
+
+    @property
+    def static_obstacles(self):
+        return parse_obstacles(self.obstacles)
 
     @property
     def waypoints_m(self) -> np.ndarray:
@@ -92,25 +126,39 @@ class Scenario:
                        v_ref_mps=float(v_ref_mps), time_limit_s=float(self.time_limit_s),
                        end="pass")
 
-    def instantiate(self, seed: int) -> "PedestrianSet":
-        """Draw run `seed`'s pedestrians: jittered fixed ones, then the random ones."""
+    def instantiate(self, seed: int, world: WorldConfig | None = None) -> PedestrianSet:
+        """Draw run `seed`'s pedestrians: jittered fixed ones, then the random ones, as the
+        scenario's pedestrian model (radii from `world`, default WorldConfig())."""
         rng = np.random.default_rng(seed)
-        starts, vels = [], []
+        starts, goals, speeds = [], [], []
         jitter = np.asarray(self.start_jitter_m, dtype=float)
         for p in self.pedestrians:
-            start = np.asarray(p.start, float) + rng.uniform(-jitter, jitter)
-            goal = np.asarray(p.goal, float)
-            starts.append(start)
-            vels.append(_velocity_towards(start, goal, p.speed_mps))
-        if self.random is not None and self.random.count > 0:
-            r = self.random
+            starts.append(np.asarray(p.start, float) + rng.uniform(-jitter, jitter))
+            goals.append(np.asarray(p.goal, float))
+            speeds.append(p.speed_mps)
+        groups = ([self.random] if self.random is not None else []) + list(self.random_groups)
+        for r in groups:
             for _ in range(r.count):
                 start = np.array([rng.uniform(*r.start_region.x), rng.uniform(*r.start_region.y)])
-                goal = np.array([rng.uniform(*r.goal_region.x), rng.uniform(*r.goal_region.y)])
+                if r.goal_dx_m is None:
+                    goal = np.array([rng.uniform(*r.goal_region.x), rng.uniform(*r.goal_region.y)])
+                else:
+                    goal = np.array([start[0] + r.goal_dx_m, rng.uniform(*r.goal_region.y)])
                 speed = r.speed_mps if isinstance(r.speed_mps, float) else rng.uniform(*r.speed_mps)
                 starts.append(start)
-                vels.append(_velocity_towards(start, goal, speed))
+                goals.append(goal)
+                speeds.append(speed)
         noise_rng = np.random.default_rng([seed, 7919])  # independent stream for sensor noise
+        if self.pedestrian_model == "social_force":
+            world = world or WorldConfig()
+            walls = (wall_segments(self.waypoints_m, 0.5 * self.road_width_m) if self.walls
+                     else None)
+            return SocialForcePedestrians(
+                np.reshape(starts, (-1, 2)), np.reshape(goals, (-1, 2)), np.asarray(speeds, float),
+                self.detection_noise_std_m, noise_rng, self.social_force,
+                radius_m=world.pedestrian_radius_m, robot_radius_m=world.robot.radius_m,
+                walls=walls, obstacles=self.static_obstacles)
+        vels = [_velocity_towards(s, g, v) for s, g, v in zip(starts, goals, speeds)]
         return PedestrianSet(np.reshape(starts, (-1, 2)), np.reshape(vels, (-1, 2)),
                              self.detection_noise_std_m, noise_rng)
 
@@ -119,40 +167,6 @@ def _velocity_towards(start: np.ndarray, goal: np.ndarray, speed_mps: float) -> 
     d = goal - start
     n = np.linalg.norm(d)
     return np.zeros(2) if n < 1e-9 else d / n * speed_mps
-
-
-class PedestrianSet:
-    """Constant-velocity pedestrians: true positions at time t and noisy detections of them.
-
-    Pedestrians keep walking past their goal (EXPERIMENTS.md) and do not react to the robot.
-    """
-
-    def __init__(self, starts_m: np.ndarray, velocities_mps: np.ndarray, noise_std_m: float,
-                 noise_rng: np.random.Generator):
-        self.starts_m = np.asarray(starts_m, dtype=float)
-        self.velocities_mps = np.asarray(velocities_mps, dtype=float)
-        self.noise_std_m = float(noise_std_m)
-        self._rng = noise_rng
-
-    @property
-    def count(self) -> int:
-        return int(self.starts_m.shape[0])
-
-    def positions(self, t_s: float) -> np.ndarray:
-        """True positions (n, 2) at time t [s] since the start of the run."""
-        return self.starts_m + self.velocities_mps * t_s
-
-    def detect(self, t_s: float) -> np.ndarray:
-        """Positions with Gaussian sensor noise of std `noise_std_m` per axis."""
-        p = self.positions(t_s)
-        if self.noise_std_m > 0:
-            p = p + self._rng.normal(0.0, self.noise_std_m, size=p.shape)
-        return p
-
-    def futures(self, t_s: float, dt_s: float, steps: int) -> np.ndarray:
-        """True constant-velocity futures (n, steps + 1, 2) from t: the oracle predictions."""
-        k = np.arange(steps + 1) * dt_s
-        return self.positions(t_s)[:, None, :] + self.velocities_mps[:, None, :] * k[None, :, None]
 
 
 def _builtin(name: str) -> Scenario | None:
@@ -171,10 +185,30 @@ def _builtin(name: str) -> Scenario | None:
         if not 0 <= count <= 256:
             return None
         return Scenario(name=name, random=RandomPedestrians(count=count))
+    if name in CORRIDOR_SCENARIOS:
+        return corridor(int(name.split("-", 1)[1]))
     return None
 
 
-BUILTIN_SCENARIOS = ("headon-2", "random-4", "random-8", "random-16")
+def corridor(count: int) -> Scenario:
+    """`corridor-N` of EXPERIMENTS.md ("Harder worlds", after T-MPC++): a corridor 7 m wide with
+    walls, the robot from (0, 0) to (38, 0), success past x = 25 within 30 s; N social-force
+    pedestrians who see the robot, half walking -x from x in [8, 30], half +x from x in [-6, 4],
+    start and goal y in [-3.2, 3.2], goals 30 m along x, desired speeds in [1.14, 1.66] m/s."""
+    y = (-3.2, 3.2)
+    speed = (1.14, 1.66)
+    against = RandomPedestrians(count=count // 2, start_region=Region((8.0, 30.0), y),
+                                goal_region=Region((0.0, 0.0), y), speed_mps=speed,
+                                goal_dx_m=-30.0)
+    along = RandomPedestrians(count=count - count // 2, start_region=Region((-6.0, 4.0), y),
+                              goal_region=Region((0.0, 0.0), y), speed_mps=speed, goal_dx_m=30.0)
+    return Scenario(name=f"corridor-{count}", reference_path=[(0.0, 0.0), (38.0, 0.0)],
+                    road_width_m=7.0, time_limit_s=30.0, random_groups=[against, along],
+                    pedestrian_model="social_force", walls=True, success_x_m=25.0)
+
+
+CORRIDOR_SCENARIOS = ("corridor-4", "corridor-8", "corridor-12", "corridor-24")
+BUILTIN_SCENARIOS = ("headon-2", "random-4", "random-8", "random-16") + CORRIDOR_SCENARIOS
 
 
 def load_scenario(name_or_file: str) -> Scenario:

@@ -89,3 +89,31 @@ def test_planners_reused_with_reset():
     sim.run(0)
     sim.run(1)
     assert planners.nodes[0] is node     # it has reset(): built once
+
+
+def _pedestrian_in_the_way(robot_seen: bool):
+    """One social-force pedestrian walking down the robot's line towards it, no noise."""
+    return scenario_from_dict({
+        "name": "meet", "detection_noise_std_m": 0.0, "pedestrian_model": "social_force",
+        "social_force": {"robot_seen": robot_seen}, "walls": True,
+        "pedestrians": [{"start": [12.0, 0.1], "goal": [-18.0, 0.1], "speed_mps": 1.3}]})
+
+
+def test_social_force_pedestrians_react_to_the_simulated_robot():
+    # `straight` drives down y = 0 at 2 m/s blind to pedestrians: a pedestrian who sees the
+    # robot steps aside (at most grazing it), one who does not walks into it (the robot's state
+    # reaches the model each step)
+    seen, _ = run_once(_pedestrian_in_the_way(True), "straight", 0,
+                       options=SimOptions(oracle_predictions=True), stop_at_s=8.0)
+    blind, _ = run_once(_pedestrian_in_the_way(False), "straight", 0,
+                        options=SimOptions(oracle_predictions=True), stop_at_s=8.0)
+    assert blind.record.collided and np.allclose(blind.ped_positions_m[:, 0, 1], 0.1, atol=1e-3)
+    assert blind.record.min_clearance_m < -0.4
+    assert seen.record.min_clearance_m > -0.1
+    assert np.abs(seen.ped_positions_m[:, 0, 1]).max() > 0.5
+
+
+def test_corridor_runs_with_the_kalman_predictor():
+    result, _ = run_once(load_scenario("corridor-4"), "lmpcc", 0, stop_at_s=3.0)
+    assert result.ped_positions_m.shape[1] == 4
+    assert result.robot_states[-1, 0] > 2.0     # the robot got going along the corridor
