@@ -363,9 +363,40 @@ def markdown_table(doc: dict) -> str:
                 f"{' (' + str(m['errors']) + ' failed)' if m['errors'] else ''} "
                 f"| {_mean_std(local)} | {_mean_std(comp.get('guidance'))} "
                 f"| {'-' if clear is None else f'{clear:.2f}'} |")
+    lines += [""] + social_table(doc)
     if cfg.get("skipped_methods"):
         lines += ["", "Skipped: " + "; ".join(f"{k}: {v}" for k, v in cfg["skipped_methods"].items())]
     return "\n".join(lines) + "\n"
+
+
+def _num(x, fmt: str = ".2f") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def social_table(doc: dict) -> list[str]:
+    """The corridor metrics of EXPERIMENTS.md ("Harder worlds") per scenario and method, with
+    T-MPC++'s reported figures beside the corridor scenarios."""
+    from sim.paper import METHOD_TITLES, SCENARIO_TITLES, TMPC_PP
+
+    lines = ["| scenario | method | source | safe runs | severe collisions | median duration [s] "
+             "| intimate zone [s] | personal zone [s] | path irregularity [rad/m] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, per_method in doc["results"].items():
+        title = SCENARIO_TITLES.get(label, label)
+        if label in TMPC_PP:
+            safe_pct, median_s = TMPC_PP[label]
+            lines.append(f"| {title} | T-MPC++ | reported | {safe_pct} % | - | {median_s:.1f} "
+                         f"| - | - | - |")
+        for method, m in per_method.items():
+            runs = m["runs"]
+            pct = 100.0 * m["safe_runs"] / runs if runs else 0.0
+            zones = m["personal_space_s"]
+            lines.append(
+                f"| {title} | {METHOD_TITLES.get(method, method)} | ours "
+                f"| {m['safe_runs']} / {runs} ({pct:.0f} %) | {m['severe_collision_runs']} "
+                f"| {_num(m['task_duration_s']['median'], '.1f')} | {_num(zones['intimate'])} "
+                f"| {_num(zones['personal'])} | {_num(m['path_irregularity_rad'], '.3f')} |")
+    return lines
 
 
 def run(args) -> int:

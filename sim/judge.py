@@ -16,7 +16,8 @@ import numpy as np
 from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import RobotState
-from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m, is_collision
+from sim.metrics import (INTIMATE_ZONE_M, PERSONAL_ZONE_M, SUCCESS, TIMEOUT, RunRecord,
+                         clearances_m, is_collision)
 from sim.scenarios import PedestrianSet, Scenario
 
 
@@ -56,13 +57,15 @@ class RunJudge:
     further apart than that, it is also checked at linearly interpolated points in between (a
     late state must not hide a collision); without it (the lockstep simulation, whose states
     come at every base step) only at the states. Success is the first state past the end of
-    the reference path (`Polyline.past_end`); timeout is a state at or after the time limit
+    the reference path (`Polyline.past_end`), or past x = `success_x_m` [m] when given; timeout is a state at or after the time limit
     without success.
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, time_limit_s: float,
-                 world: WorldConfig | None = None, check_step_s: float | None = None):
+                 world: WorldConfig | None = None, check_step_s: float | None = None,
+                 success_x_m: float | None = None):
         world = world or WorldConfig()
+        self.success_x_m = None if success_x_m is None else float(success_x_m)
         self.peds = peds
         self.waypoints_m = np.asarray(path_m, dtype=float)
         self.path = Polyline(self.waypoints_m)
@@ -80,6 +83,10 @@ class RunJudge:
         self.outcome: str | None = None
         self.duration_s: float | None = None
         self.out_of_order = 0
+        self.intimate_s = 0.0         # time with a pedestrian's edge within the zones of the
+        self.personal_s = 0.0         # robot's edge (counted over the interval up to a state)
+        self.path_length_m = 0.0
+        self.heading_change_rad = 0.0
 
     @property
     def done(self) -> bool:
@@ -89,17 +96,20 @@ class RunJudge:
     def last_time_s(self) -> float | None:
         return self.times_s[-1] if self.times_s else None
 
-    def _check(self, t_s: float, xy_m: np.ndarray, peds_xy_m: np.ndarray | None = None) -> None:
+    def _check(self, t_s: float, xy_m: np.ndarray, peds_xy_m: np.ndarray | None = None) -> float:
+        """Check the robot at xy against the pedestrians at t; returns the smallest clearance."""
         self.checks += 1
         if self.peds.count == 0:
-            return
+            return math.inf
         peds_xy_m = self.peds.positions(t_s) if peds_xy_m is None else peds_xy_m
         clear = clearances_m(xy_m, peds_xy_m, self.r_robot, self.r_ped)
-        self.min_clearance_m = min(self.min_clearance_m, float(np.min(clear)))
+        smallest = float(np.min(clear))
+        self.min_clearance_m = min(self.min_clearance_m, smallest)
         if is_collision(clear):
             self.collision_checks += 1
             if self.first_collision_s is None:
                 self.first_collision_s = t_s
+        return smallest
 
     def observe(self, t_s: float, state: tuple) -> None:
         """Judge the robot's `state` (x_m, y_m, heading_rad, v_mps, omega_radps) at run time
@@ -118,11 +128,20 @@ class RunJudge:
                 a = j / (n_between + 1)
                 self._check(t_prev + a * (t_s - t_prev), xy_prev + a * (xy - xy_prev))
         peds_xy = self.peds.positions(t_s)
-        self._check(t_s, xy, peds_xy)
+        smallest = self._check(t_s, xy, peds_xy)
+        if self.times_s:
+            dt = t_s - self.times_s[-1]
+            self.intimate_s += dt if smallest < INTIMATE_ZONE_M else 0.0
+            self.personal_s += dt if smallest < PERSONAL_ZONE_M else 0.0
+            prev = self.states[-1]
+            self.path_length_m += math.hypot(xy[0] - prev[0], xy[1] - prev[1])
+            turn = (state[2] - prev[2] + math.pi) % (2.0 * math.pi) - math.pi
+            self.heading_change_rad += abs(turn)
         self.times_s.append(t_s)
         self.states.append(tuple(state))
         self.ped_positions_m.append(peds_xy)
-        if self.path.past_end(xy):
+        if self.path.past_end(xy) or (self.success_x_m is not None
+                                      and xy[0] > self.success_x_m):
             self.outcome, self.duration_s = SUCCESS, t_s
         elif t_s >= self.time_limit_s:
             self.outcome = TIMEOUT
@@ -140,7 +159,8 @@ class RunJudge:
             min_clearance_m=float(self.min_clearance_m),
             collided=self.collision_checks > 0, first_collision_s=self.first_collision_s,
             collision_steps=self.collision_checks, compute_ms_mean=dict(compute_ms_mean or {}),
-            error=error)
+            error=error, intimate_s=self.intimate_s, personal_s=self.personal_s,
+            path_length_m=self.path_length_m, heading_change_rad=self.heading_change_rad)
 
     def run_result(self, scenario: Scenario | str, method: str, seed: int, record: RunRecord, *,
                    compute_ms: dict | None = None, step_s: float | None = None,
@@ -174,8 +194,9 @@ class RunObserver(RunJudge):
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, t0_s: float,
-                 time_limit_s: float, world: WorldConfig | None = None, check_step_s: float = 0.05):
-        super().__init__(peds, path_m, time_limit_s, world, check_step_s)
+                 time_limit_s: float, world: WorldConfig | None = None, check_step_s: float = 0.05,
+                 success_x_m: float | None = None):
+        super().__init__(peds, path_m, time_limit_s, world, check_step_s, success_x_m)
         self.t0_s = float(t0_s)
         self.ignored_before_t0 = 0
 

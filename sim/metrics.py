@@ -3,7 +3,15 @@
 Definitions (per scenario and method):
 - `runs`: runs executed; `collision_runs`: runs with at least one collision; `timeouts`: runs that
   did not finish within the time limit;
-- `task_duration_s`: mean and std over *finished* runs of the simulated time from start to success;
+- `task_duration_s`: mean, std and median over *finished* runs of the simulated time from start
+  to success;
+- `severe_collision_runs`: runs whose min clearance is below -`SEVERE_INTRUSION_M` (the robot
+  more than 0.05 m into a pedestrian); `safe_runs`: runs that succeeded without a severe
+  collision and without touching a static obstacle (T-MPC++'s "tasks completed safely");
+- `personal_space_s`: mean over runs of the time per run [s] with a pedestrian's edge within
+  `INTIMATE_ZONE_M` (`intimate`) and `PERSONAL_ZONE_M` (`personal`) of the robot's edge;
+- `path_irregularity_rad`: mean over runs of the absolute heading change per metre travelled
+  [rad/m] (a run's total |change of heading| over its path length);
 - `min_clearance_m`: smallest centre distance minus both radii [m] (negative = overlap), the
   smallest over every run here (each run record keeps its own);
 - `compute_ms`: per component (`mpcc`, `guidance`, `predictor`, ...) mean, std, p50, p95, max of
@@ -23,6 +31,9 @@ from common.stats import summary
 SUCCESS = "success"
 TIMEOUT = "timeout"
 ERROR = "error"      # the run raised (a bug): kept in the record, counted in `errors`
+SEVERE_INTRUSION_M = 0.05   # EXPERIMENTS.md, "Harder worlds": a severe collision
+INTIMATE_ZONE_M = 0.45      # proxemics zones measured from the robot's edge
+PERSONAL_ZONE_M = 1.2
 # Quantile levels [%] kept per component so that `gmpcc plot` can draw compute-time
 # distributions without storing every sample in the JSON.
 QUANTILE_LEVELS_PCT = tuple(range(0, 101, 2))
@@ -66,10 +77,25 @@ class RunRecord:
     collision_steps: int = 0
     compute_ms_mean: dict = field(default_factory=dict)
     error: str = ""
+    intimate_s: float = 0.0             # time [s] with a pedestrian within INTIMATE_ZONE_M
+    personal_s: float = 0.0             # time [s] with a pedestrian within PERSONAL_ZONE_M
+    path_length_m: float = 0.0          # distance travelled [m]
+    heading_change_rad: float = 0.0     # total absolute change of heading [rad]
+
+    @property
+    def severe_collision(self) -> bool:
+        return bool(math.isfinite(self.min_clearance_m)
+                    and self.min_clearance_m < -SEVERE_INTRUSION_M)
+
+    @property
+    def path_irregularity_rad(self) -> float | None:
+        """Absolute heading change per metre travelled [rad/m] (None without travel)."""
+        return self.heading_change_rad / self.path_length_m if self.path_length_m > 1e-9 else None
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        for k in ("duration_s", "min_clearance_m", "first_collision_s"):
+        for k in ("duration_s", "min_clearance_m", "first_collision_s", "intimate_s",
+                  "personal_s", "path_length_m", "heading_change_rad"):
             if d[k] is not None:
                 d[k] = round(float(d[k]), 4)
         d["compute_ms_mean"] = {k: round(float(v), 3) for k, v in self.compute_ms_mean.items()}
@@ -88,13 +114,26 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
     finished = [r.duration_s for r in records if r.outcome == SUCCESS and r.duration_s is not None]
     durations = np.asarray(finished, dtype=float)
     clear = [r.min_clearance_m for r in records if np.isfinite(r.min_clearance_m)]
+    irregular = [r.path_irregularity_rad for r in records
+                 if r.outcome != ERROR and r.path_irregularity_rad is not None]
+    judged = [r for r in records if r.outcome != ERROR]
+    duration = summary(durations, ("mean", "std"), empty=None)
+    duration["median"] = float(np.median(durations)) if durations.size else None
     out = {
         "runs": len(records),
         "collision_runs": sum(1 for r in records if r.collided),
         "timeouts": sum(1 for r in records if r.outcome == TIMEOUT),
         "errors": sum(1 for r in records if r.outcome == ERROR),
         "finished": int(durations.size),
-        "task_duration_s": summary(durations, ("mean", "std"), empty=None),
+        "severe_collision_runs": sum(1 for r in records if r.severe_collision),
+        # a static obstacle touched (`obstacle_collision`, where the judge records it) is unsafe
+        "safe_runs": sum(1 for r in records if r.outcome == SUCCESS and not r.severe_collision
+                         and not getattr(r, "obstacle_collision", False)),
+        "task_duration_s": duration,
+        "personal_space_s": {
+            "intimate": float(np.mean([r.intimate_s for r in judged])) if judged else None,
+            "personal": float(np.mean([r.personal_s for r in judged])) if judged else None},
+        "path_irregularity_rad": float(np.mean(irregular)) if irregular else None,
         "min_clearance_m": float(min(clear)) if clear else None,
         "min_clearance_m_mean": float(np.mean(clear)) if clear else None,
         "compute_ms": {},

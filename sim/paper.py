@@ -6,7 +6,8 @@ of the local planner, and high-level (guidance) planning mean and std [ms] (None
 from __future__ import annotations
 
 SCENARIO_TITLES = {"headon-2": "Head-on 2", "random-4": "Random 4", "random-8": "Random 8",
-                   "random-16": "Random 16"}
+                   "random-16": "Random 16", "corridor-4": "Corridor 4", "corridor-8": "Corridor 8",
+                   "corridor-12": "Corridor 12", "corridor-24": "Corridor 24"}
 METHOD_TITLES = {"lmpcc": "LMPCC", "guidance": "Guidance-MPCC", "orca": "ORCA",
                  "straight": "pure pursuit (test)"}
 
@@ -21,3 +22,8 @@ TABLE_II = {
     ("random-16", "guidance"): ((13.2, 1.0), 17, (22.1, 6.7), (8.5, 4.6)),
 }
 PAPER_RUNS = 200
+
+# T-MPC++ (de Groot et al., T-RO 2024/25) in its corridor, as EXPERIMENTS.md gives it ("values
+# not yet verified from the paper's tables"): tasks completed safely [%] and median task
+# duration [s] of its own planner, per corridor scenario
+TMPC_PP = {"corridor-4": (100, 13.0), "corridor-8": (96, 13.1), "corridor-12": (93, 13.3)}

@@ -57,7 +57,7 @@ def test_aggregate_by_hand():
 
 def test_aggregate_without_finished_runs():
     m = aggregate([RunRecord(0, TIMEOUT, None, 1.0, False)], {})
-    assert m["task_duration_s"] == {"mean": None, "std": None}
+    assert m["task_duration_s"] == {"mean": None, "std": None, "median": None}
 
 
 def test_base_step_is_gcd_of_periods_capped():
@@ -67,3 +67,57 @@ def test_base_step_is_gcd_of_periods_capped():
     assert base_step_s([5.0], 0.05) == pytest.approx(0.05)     # 0.2 / 4
     assert base_step_s([3.0], 0.05) == pytest.approx(1 / 21)   # 1/3 split in 7 steps of 0.0476
     assert base_step_s([20.0, 15.0], 0.05) == pytest.approx(1 / 60)
+
+
+def test_corridor_metrics_by_hand():
+    # clearances 0.5, -0.03 (a graze), -0.06 (severe), 0.2; durations 12, 14, 13 and a timeout
+    records = [
+        RunRecord(0, SUCCESS, 12.0, 0.50, False, intimate_s=0.0, personal_s=1.0,
+                  path_length_m=25.0, heading_change_rad=0.5),
+        RunRecord(1, SUCCESS, 14.0, -0.03, True, 3.0, 2, intimate_s=1.0, personal_s=3.0,
+                  path_length_m=26.0, heading_change_rad=2.6),
+        RunRecord(2, SUCCESS, 13.0, -0.06, True, 4.0, 3, intimate_s=2.0, personal_s=4.0,
+                  path_length_m=25.0, heading_change_rad=0.0),
+        RunRecord(3, TIMEOUT, None, 0.20, False, intimate_s=3.0, personal_s=8.0,
+                  path_length_m=0.0, heading_change_rad=0.0),
+    ]
+    m = aggregate(records, {})
+    assert m["severe_collision_runs"] == 1          # only the run 0.06 m into a pedestrian
+    assert m["safe_runs"] == 2                       # finished and not severe: runs 0 and 1
+    assert m["task_duration_s"]["median"] == pytest.approx(13.0)
+    assert m["task_duration_s"]["mean"] == pytest.approx(13.0)
+    assert m["personal_space_s"]["intimate"] == pytest.approx(6.0 / 4)
+    assert m["personal_space_s"]["personal"] == pytest.approx(16.0 / 4)
+    # per run 0.5 / 25 = 0.02, 2.6 / 26 = 0.1, 0; the run that did not move has none
+    assert m["path_irregularity_rad"] == pytest.approx((0.02 + 0.1 + 0.0) / 3)
+    assert records[1].to_dict()["personal_s"] == 3.0
+
+
+def test_safe_runs_exclude_a_touched_static_obstacle():
+    record = RunRecord(0, SUCCESS, 12.0, 0.50, False)
+    object.__setattr__(record, "obstacle_collision", True)   # as the obstacle judge records it
+    assert aggregate([record], {})["safe_runs"] == 0
+
+
+def test_judge_zones_irregularity_and_finish_line():
+    from common.config import WorldConfig
+    from sim.judge import RunJudge
+    from sim.pedestrians import PedestrianSet
+
+    # one pedestrian standing at (10, 1.0): clearance to a robot at (x, 0) is
+    # hypot(x - 10, 1) - 0.625; the robot drives along x at 1 m/s, turning 0.1 rad at x = 10
+    peds = PedestrianSet(np.array([[10.0, 1.0]]), np.zeros((1, 2)), 0.0,
+                         np.random.default_rng(0))
+    judge = RunJudge(peds, np.array([[0.0, 0.0], [38.0, 0.0]]), 30.0, WorldConfig(),
+                     success_x_m=25.0)
+    t = 0.0
+    while not judge.done:
+        heading = 0.1 if t >= 10.0 else 0.0
+        judge.observe(t, (t, 0.0, heading, 1.0, 0.0))
+        t = round(t + 0.1, 9)
+    assert judge.outcome == SUCCESS and judge.duration_s == pytest.approx(25.1)
+    rec = judge.record(0)
+    # personal zone: hypot(dx, 1) < 1.825, |dx| < 1.5264 -> 3.05 s on a 0.1 s grid (+-1 step)
+    assert rec.personal_s == pytest.approx(2 * math.sqrt(1.825 ** 2 - 1), abs=0.11)
+    assert rec.intimate_s == pytest.approx(2 * math.sqrt(1.075 ** 2 - 1), abs=0.11)
+    assert rec.path_irregularity_rad == pytest.approx(0.1 / 25.1, rel=1e-6)
