@@ -3,8 +3,12 @@
     gmpcc inject --scenario headon-2 --seed 0 [--noise-std 0.05] [--rate 20] [--duration 30]
                  [--no-ids] [--t0 UNIX_S] [zenoh flags]
 
-The pedestrians are the scenario's run `seed` (`Scenario.instantiate(seed)`: constant velocity,
-start jitter, sensor noise of `detection_noise_std_m`, or --noise-std). Each tick k, due at
+The pedestrians are the scenario's run `seed` (`Scenario.instantiate(seed)`: its pedestrian model,
+start jitter, sensor noise of `detection_noise_std_m`, or --noise-std). Reacting pedestrians
+(`pedestrian_model: social_force`) are stepped to each tick's scenario time with the latest
+robot state received on <ns>/robot/state (none yet, or none for `ROBOT_STALE_S`: no robot), so
+they step aside for the real robot; before t0 they stand at their start (extrapolated backwards
+along their initial velocities). Each tick k, due at
 start + k / rate (a drift-free schedule; missed slots are skipped, not bunched), publishes one
 `PedestrianDetections` on <ns>/peds/detections.
 
@@ -30,7 +34,7 @@ import numpy as np
 from cli.signals import stop_on_signals
 from common import keys
 from common.config import ConfigError
-from common.messages import PedestrianDetections
+from common.messages import PedestrianDetections, RobotState
 from common.runtime.session import SessionOptions, add_zenoh_arguments
 from common.security import DETECTOR
 from sim.scenarios import load_scenario
@@ -76,6 +80,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p, identity=DETECTOR)   # with --certs: whoever publishes detections
 
 
+# a robot state older than this [s] is no robot: the pedestrians stop reacting to a lost robot
+ROBOT_STALE_S = 1.0
+
+
+class RobotView:
+    """The latest robot state received (position [m], velocity [m/s], stamp [s])."""
+
+    def __init__(self):
+        self.stamp_s = -math.inf
+        self.xy_m = None
+        self.vel_mps = None
+        self.received = 0
+
+    def add(self, states: list) -> None:
+        for s in states:
+            self.received += 1
+            values = (s.stamp_s, s.x_m, s.y_m, s.heading_rad, s.v_mps)
+            if not all(math.isfinite(float(v)) for v in values) or s.stamp_s <= self.stamp_s:
+                continue
+            self.stamp_s = float(s.stamp_s)
+            self.xy_m = np.array([s.x_m, s.y_m], dtype=float)
+            self.vel_mps = s.v_mps * np.array([math.cos(s.heading_rad), math.sin(s.heading_rad)])
+
+    def at(self, now_s: float) -> tuple:
+        """(xy_m, vel_mps) of the robot, (None, None) if none is known or it is stale."""
+        if self.xy_m is None or now_s - self.stamp_s > ROBOT_STALE_S:
+            return None, None
+        return self.xy_m, self.vel_mps
+
+
 def detections_at(peds, t_scenario_s: float, stamp_s: float, with_ids: bool) -> PedestrianDetections:
     """The detections message of the pedestrians at scenario time t, stamped stamp_s."""
     pos = peds.detect(t_scenario_s)
@@ -99,9 +133,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         with Client(SessionOptions.from_args(args), args.ns) as client:
             publish = client.publisher(keys.PEDS_DETECTIONS)
+            states = client.subscribe(keys.ROBOT_STATE, RobotState)
+            robot = RobotView()
             start_mono = time.monotonic()
             t0_s = time.time() if args.t0 is None else args.t0
-            print(f"gmpcc inject: {scenario.name} seed {args.seed}: {peds.count} pedestrians, "
+            print(f"gmpcc inject: {scenario.name} seed {args.seed}: {peds.count} pedestrians "
+                  f"({scenario.pedestrian_model}), "
                   f"noise {peds.noise_std_m} m, {args.rate:g} Hz on "
                   f"{keys.key(args.ns, keys.PEDS_DETECTIONS)}, t0 {t0_s:.3f}", file=sys.stderr,
                   flush=True)
@@ -111,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
                 if args.duration is not None and time.monotonic() - start_mono >= args.duration:
                     break
                 stamp_s = time.time()
+                robot.add(states.take())
+                peds.step(stamp_s - t0_s, *robot.at(stamp_s))   # no-op unless they react
                 publish(detections_at(peds, stamp_s - t0_s, stamp_s, not args.no_ids))
                 sent += 1
                 now = time.monotonic()

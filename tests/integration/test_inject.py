@@ -73,3 +73,46 @@ def test_inject_without_ids_stops_on_sigterm(procs, ns):
         assert procs.stop(p) == 0, procs.log(p)
     assert all(d.ids.tolist() == [-1] * 4 and d.positions_m.shape == (4, 2) for d in got)
     assert "stopped after" in procs.log(p)
+
+
+def _meet_file(tmp_path) -> str:
+    path = tmp_path / "meet.yaml"
+    path.write_text("name: meet\npedestrian_model: social_force\ndetection_noise_std_m: 0.0\n"
+                    "pedestrians:\n  - {start: [4.0, 0.1], goal: [-26.0, 0.1], speed_mps: 1.3}\n")
+    return str(path)
+
+
+def _inject_meeting(procs, ns, scenario: str, robot_xy) -> list[PedestrianDetections]:
+    """Detections of inject over 4 s while a standing robot at `robot_xy` (None: no robot)
+    publishes its state on robot/state at 20 Hz."""
+    from common.messages import RobotState
+    ep, client, inbox = _listen(ns)
+    got: list[PedestrianDetections] = []
+    with client:
+        publish = client.publisher(keys.ROBOT_STATE)
+        p = procs.start("inject", "--scenario", scenario, "--duration", "4", "--t0",
+                        repr(time.time() + 0.5), "--connect", ep, "--ns", ns, name="inject")
+        while p.poll() is None:
+            if robot_xy is not None:
+                publish(RobotState(stamp_s=time.time(), x_m=robot_xy[0], y_m=robot_xy[1],
+                                   heading_rad=0.0, v_mps=0.0))
+            got.extend(inbox.take(0.05))
+        assert p.wait(20.0) == 0, procs.log(p)
+        got.extend(inbox.take(0.2))
+    return got
+
+
+def test_social_force_pedestrians_react_to_the_robot_state(procs, ns, tmp_path):
+    # one pedestrian walking down y = 0.1 towards a robot standing at (0, 0): it steps aside
+    # for the robot it reads on robot/state, and walks straight on without one
+    scenario = _meet_file(tmp_path)
+    with_robot = _inject_meeting(procs, ns, scenario, (0.0, 0.0))
+    without = _inject_meeting(procs, ns, scenario, None)
+    assert len(with_robot) >= 20 and len(without) >= 20
+    y_with = np.array([d.positions_m[0, 1] for d in with_robot])
+    y_without = np.array([d.positions_m[0, 1] for d in without])
+    assert np.allclose(y_without, 0.1, atol=0.02)
+    assert np.abs(y_with - 0.1).max() > 0.3
+    # and it never walked through the robot (centre distance >= the two radii, a graze aside)
+    xy = np.array([d.positions_m[0] for d in with_robot])
+    assert np.linalg.norm(xy, axis=1).min() > 0.3 + 0.325 - 0.03
