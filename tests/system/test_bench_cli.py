@@ -14,7 +14,8 @@ from sim.scenarios import load_scenario
 from tests.system.figure_probe import box_medians, load_figure, polyline
 
 EXPERIMENT_METRICS = ("runs", "collision_runs", "timeouts", "task_duration_s", "min_clearance_m",
-                      "compute_ms")
+                      "compute_ms", "severe_collision_runs", "safe_runs", "personal_space_s",
+                      "path_irregularity_rad")
 
 
 def _gmpcc(*args, cwd=None, timeout=240, probe=False):
@@ -53,7 +54,7 @@ def _check_doc(doc, scenarios, methods, runs):
             for name in EXPERIMENT_METRICS:
                 assert name in res, name
             assert res["runs"] == runs
-            assert set(res["task_duration_s"]) == {"mean", "std"}
+            assert set(res["task_duration_s"]) == {"mean", "std", "median"}
             for comp in res["compute_ms"].values():
                 assert {"mean", "std", "p50", "p95", "max"} <= set(comp)
             seeds = [r["seed"] for r in res["run_records"]]
