@@ -57,8 +57,10 @@ class RunJudge:
     further apart than that, it is also checked at linearly interpolated points in between (a
     late state must not hide a collision); without it (the lockstep simulation, whose states
     come at every base step) only at the states. Success is the first state past the end of
-    the reference path (`Polyline.past_end`), or past x = `success_x_m` [m] when given; timeout is a state at or after the time limit
-    without success.
+    the reference path (`Polyline.past_end`), or past x = `success_x_m` [m] when given;
+    timeout is a state at or after the time limit without success. Per interval between states
+    it also adds up the time with a pedestrian within the intimate and personal zones (judged
+    at the interval's end), the distance travelled and the absolute change of heading.
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, time_limit_s: float,

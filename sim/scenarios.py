@@ -212,7 +212,7 @@ BUILTIN_SCENARIOS = ("headon-2", "random-4", "random-8", "random-16") + CORRIDOR
 
 
 def load_scenario(name_or_file: str) -> Scenario:
-    """A built-in scenario by name (headon-2, random-N) or a YAML scenario file.
+    """A built-in scenario by name (headon-2, random-N, corridor-N) or a YAML scenario file.
 
     Raises ConfigError naming the field of a bad file, or the name if it is neither.
     """
