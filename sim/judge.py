@@ -17,7 +17,8 @@ from common.config import WorldConfig
 from common.geometry import Polyline
 from common.messages import RobotState
 from common.world import Obstacle, clearance_m
-from sim.metrics import SUCCESS, TIMEOUT, RunRecord, clearances_m, is_collision
+from sim.metrics import (INTIMATE_ZONE_M, PERSONAL_ZONE_M, SUCCESS, TIMEOUT, RunRecord,
+                         clearances_m, is_collision)
 from sim.scenarios import PedestrianSet, Scenario
 
 
@@ -57,16 +58,19 @@ class RunJudge:
     further apart than that, it is also checked at linearly interpolated points in between (a
     late state must not hide a collision); without it (the lockstep simulation, whose states
     come at every base step) only at the states. Success is the first state past the end of
-    the reference path (`Polyline.past_end`); timeout is a state at or after the time limit
-    without success. A collision with a static obstacle (`obstacles`, common.world) is the
-    robot's disc overlapping it at a checked point (`obstacle_collision`), judged apart from the
-    pedestrians'.
+    the reference path (`Polyline.past_end`), or past x = `success_x_m` [m] when given;
+    timeout is a state at or after the time limit without success. A collision with a static
+    obstacle (`obstacles`, common.world) is the robot's disc overlapping it at a checked point
+    (`obstacle_collision`), judged apart from the pedestrians'. Per interval between states it
+    also adds up the time with a pedestrian within the intimate and personal zones (judged at
+    the interval's end), the distance travelled and the absolute change of heading.
     """
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, time_limit_s: float,
                  world: WorldConfig | None = None, check_step_s: float | None = None,
-                 obstacles: tuple[Obstacle, ...] = ()):
+                 obstacles: tuple[Obstacle, ...] = (), success_x_m: float | None = None):
         world = world or WorldConfig()
+        self.success_x_m = None if success_x_m is None else float(success_x_m)
         self.peds = peds
         self.obstacles = tuple(obstacles)
         self.min_obstacle_clearance_m = math.inf
@@ -87,6 +91,10 @@ class RunJudge:
         self.outcome: str | None = None
         self.duration_s: float | None = None
         self.out_of_order = 0
+        self.intimate_s = 0.0         # time with a pedestrian's edge within the zones of the
+        self.personal_s = 0.0         # robot's edge (counted over the interval up to a state)
+        self.path_length_m = 0.0
+        self.heading_change_rad = 0.0
 
     @property
     def done(self) -> bool:
@@ -96,7 +104,8 @@ class RunJudge:
     def last_time_s(self) -> float | None:
         return self.times_s[-1] if self.times_s else None
 
-    def _check(self, t_s: float, xy_m: np.ndarray, peds_xy_m: np.ndarray | None = None) -> None:
+    def _check(self, t_s: float, xy_m: np.ndarray, peds_xy_m: np.ndarray | None = None) -> float:
+        """Check the robot at xy against the pedestrians at t; returns the smallest clearance."""
         self.checks += 1
         if self.obstacles:
             gap = float(clearance_m(self.obstacles, xy_m, self.r_robot)[0])
@@ -104,14 +113,16 @@ class RunJudge:
             if gap < 0.0:
                 self.obstacle_collision_checks += 1
         if self.peds.count == 0:
-            return
+            return math.inf
         peds_xy_m = self.peds.positions(t_s) if peds_xy_m is None else peds_xy_m
         clear = clearances_m(xy_m, peds_xy_m, self.r_robot, self.r_ped)
-        self.min_clearance_m = min(self.min_clearance_m, float(np.min(clear)))
+        smallest = float(np.min(clear))
+        self.min_clearance_m = min(self.min_clearance_m, smallest)
         if is_collision(clear):
             self.collision_checks += 1
             if self.first_collision_s is None:
                 self.first_collision_s = t_s
+        return smallest
 
     def observe(self, t_s: float, state: tuple) -> None:
         """Judge the robot's `state` (x_m, y_m, heading_rad, v_mps, omega_radps) at run time
@@ -130,11 +141,20 @@ class RunJudge:
                 a = j / (n_between + 1)
                 self._check(t_prev + a * (t_s - t_prev), xy_prev + a * (xy - xy_prev))
         peds_xy = self.peds.positions(t_s)
-        self._check(t_s, xy, peds_xy)
+        smallest = self._check(t_s, xy, peds_xy)
+        if self.times_s:
+            dt = t_s - self.times_s[-1]
+            self.intimate_s += dt if smallest < INTIMATE_ZONE_M else 0.0
+            self.personal_s += dt if smallest < PERSONAL_ZONE_M else 0.0
+            prev = self.states[-1]
+            self.path_length_m += math.hypot(xy[0] - prev[0], xy[1] - prev[1])
+            turn = (state[2] - prev[2] + math.pi) % (2.0 * math.pi) - math.pi
+            self.heading_change_rad += abs(turn)
         self.times_s.append(t_s)
         self.states.append(tuple(state))
         self.ped_positions_m.append(peds_xy)
-        if self.path.past_end(xy):
+        if self.path.past_end(xy) or (self.success_x_m is not None
+                                      and xy[0] > self.success_x_m):
             self.outcome, self.duration_s = SUCCESS, t_s
         elif t_s >= self.time_limit_s:
             self.outcome = TIMEOUT
@@ -153,7 +173,9 @@ class RunJudge:
             collided=self.collision_checks > 0, first_collision_s=self.first_collision_s,
             collision_steps=self.collision_checks, compute_ms_mean=dict(compute_ms_mean or {}),
             error=error, obstacle_collision=self.obstacle_collision_checks > 0,
-            min_obstacle_clearance_m=float(self.min_obstacle_clearance_m))
+            min_obstacle_clearance_m=float(self.min_obstacle_clearance_m),
+            intimate_s=self.intimate_s, personal_s=self.personal_s,
+            path_length_m=self.path_length_m, heading_change_rad=self.heading_change_rad)
 
     def run_result(self, scenario: Scenario | str, method: str, seed: int, record: RunRecord, *,
                    compute_ms: dict | None = None, step_s: float | None = None,
@@ -188,8 +210,8 @@ class RunObserver(RunJudge):
 
     def __init__(self, peds: PedestrianSet, path_m: np.ndarray, t0_s: float,
                  time_limit_s: float, world: WorldConfig | None = None, check_step_s: float = 0.05,
-                 obstacles: tuple[Obstacle, ...] = ()):
-        super().__init__(peds, path_m, time_limit_s, world, check_step_s, obstacles)
+                 obstacles: tuple[Obstacle, ...] = (), success_x_m: float | None = None):
+        super().__init__(peds, path_m, time_limit_s, world, check_step_s, obstacles, success_x_m)
         self.t0_s = float(t0_s)
         self.ignored_before_t0 = 0
 
