@@ -83,6 +83,10 @@ class Scenario:
     # success once the robot's x exceeds this [m] (a finish line before the path's end); None:
     # success past the end of the reference path
     success_x_m: float | None = None
+    # random pedestrians are redrawn until the gap between their disc and the robot's disc at
+    # its start is at least this [m] (0: no keep-out, the paper's protocol): a pedestrian drawn
+    # on top of the robot is a collision no planner can avoid
+    start_clearance_m: float = bounded(0.0, 0.0, 100.0)
 
     def validate(self, prefix: str) -> None:
         if len(self.reference_path) < 2:
@@ -138,9 +142,20 @@ class Scenario:
             goals.append(np.asarray(p.goal, float))
             speeds.append(p.speed_mps)
         groups = ([self.random] if self.random is not None else []) + list(self.random_groups)
+        world = world or WorldConfig()
+        robot_xy = np.array(self.start_pose()[:2])
+        keep_out_m = (self.start_clearance_m + world.robot.radius_m + world.pedestrian_radius_m
+                      if self.start_clearance_m > 0 else 0.0)
         for r in groups:
             for _ in range(r.count):
-                start = np.array([rng.uniform(*r.start_region.x), rng.uniform(*r.start_region.y)])
+                for _attempt in range(1000):
+                    start = np.array([rng.uniform(*r.start_region.x),
+                                      rng.uniform(*r.start_region.y)])
+                    if np.linalg.norm(start - robot_xy) >= keep_out_m:
+                        break
+                else:
+                    raise ConfigError("start_clearance_m", "no pedestrian start in the start "
+                                                           "region is that far from the robot")
                 if r.goal_dx_m is None:
                     goal = np.array([rng.uniform(*r.goal_region.x), rng.uniform(*r.goal_region.y)])
                 else:
@@ -151,7 +166,6 @@ class Scenario:
                 speeds.append(speed)
         noise_rng = np.random.default_rng([seed, 7919])  # independent stream for sensor noise
         if self.pedestrian_model == "social_force":
-            world = world or WorldConfig()
             walls = (wall_segments(self.waypoints_m, 0.5 * self.road_width_m) if self.walls
                      else None)
             return SocialForcePedestrians(
@@ -191,11 +205,17 @@ def _builtin(name: str) -> Scenario | None:
     return None
 
 
+# the corridor's +x flow starts around the robot: keep-out beyond EXPERIMENTS.md, which does not
+# say how T-MPC++ places them (docs/worlds.md)
+CORRIDOR_START_CLEARANCE_M = 1.0
+
+
 def corridor(count: int) -> Scenario:
     """`corridor-N` of EXPERIMENTS.md ("Harder worlds", after T-MPC++): a corridor 7 m wide with
     walls, the robot from (0, 0) to (38, 0), success past x = 25 within 30 s; N social-force
     pedestrians who see the robot, half walking -x from x in [8, 30], half +x from x in [-6, 4],
-    start and goal y in [-3.2, 3.2], goals 30 m along x, desired speeds in [1.14, 1.66] m/s."""
+    start and goal y in [-3.2, 3.2], goals 30 m along x, desired speeds in [1.14, 1.66] m/s; no
+    pedestrian starts within CORRIDOR_START_CLEARANCE_M of the robot's disc."""
     y = (-3.2, 3.2)
     speed = (1.14, 1.66)
     against = RandomPedestrians(count=count // 2, start_region=Region((8.0, 30.0), y),
@@ -205,7 +225,8 @@ def corridor(count: int) -> Scenario:
                               goal_region=Region((0.0, 0.0), y), speed_mps=speed, goal_dx_m=30.0)
     return Scenario(name=f"corridor-{count}", reference_path=[(0.0, 0.0), (38.0, 0.0)],
                     road_width_m=7.0, time_limit_s=30.0, random_groups=[against, along],
-                    pedestrian_model="social_force", walls=True, success_x_m=25.0)
+                    pedestrian_model="social_force", walls=True, success_x_m=25.0,
+                    start_clearance_m=CORRIDOR_START_CLEARANCE_M)
 
 
 CORRIDOR_SCENARIOS = ("corridor-4", "corridor-8", "corridor-12", "corridor-24")

@@ -1,4 +1,5 @@
 """Pedestrian models (sim/pedestrians.py) on cases with known answers, and their scenario fields."""
+import dataclasses
 import math
 
 import numpy as np
@@ -7,7 +8,8 @@ import pytest
 from common.config import ConfigError
 from common.world import parse_obstacles
 from sim.pedestrians import SocialForceParams, SocialForcePedestrians, wall_segments
-from sim.scenarios import PedestrianSet, load_scenario, scenario_from_dict
+from sim.scenarios import (CORRIDOR_START_CLEARANCE_M, PedestrianSet, load_scenario,
+                           scenario_from_dict)
 
 DT_S = 0.01      # the lockstep simulation's base step
 CONTACT_M = 0.6  # two pedestrians of radius 0.3 touch
@@ -123,6 +125,25 @@ def test_corridor_draws_the_protocol():
         assert (np.abs(peds.starts_m[:, 1]) <= 3.2).all() and (np.abs(peds.goals_m[:, 1]) <= 3.2).all()
         assert ((peds.desired_speeds_mps >= 1.14) & (peds.desired_speeds_mps <= 1.66)).all()
         assert peds.walls is not None
+
+
+def test_no_corridor_pedestrian_starts_on_the_robot():
+    """The +x flow starts in x in [-6, 4], around the robot at (0, 0): without the keep-out 5, 7
+    and 11 of seeds 0-49 put a pedestrian within 0.625 m of it in corridor-8, 12 and 24."""
+    keep_out_m = CORRIDOR_START_CLEARANCE_M + 0.325 + 0.3
+    for n in (8, 12, 24):
+        sc = load_scenario(f"corridor-{n}")
+        blind = dataclasses.replace(sc, start_clearance_m=0.0)
+        near = [seed for seed in range(50)
+                if np.linalg.norm(blind.instantiate(seed).starts_m, axis=1).min() < 0.625]
+        assert near, n                       # the draw without the keep-out does it
+        for seed in range(50):
+            gaps = np.linalg.norm(sc.instantiate(seed).starts_m, axis=1)
+            assert gaps.min() >= keep_out_m, (n, seed)
+    far = scenario_from_dict({"name": "k", "start_clearance_m": 50.0,
+                              "random": {"count": 1}})
+    with pytest.raises(ConfigError, match="start_clearance_m"):
+        far.instantiate(0)
 
 
 @pytest.mark.parametrize("data, field", [
