@@ -35,6 +35,14 @@ METHOD_SERVICES: dict[str, tuple[str, ...]] = {
     "guidance": ("robot_bridge", "predictor", "guidance", "mpcc"),
     "orca": ("robot_bridge", "predictor"),
     "straight": ("robot_bridge", "predictor"),
+    # T-MPC++: the MPCC node runs several guided planners plus an unguided one and selects
+    # (services/mpcc/tmpc.py); the guidance's consistency follows the selected plan's class
+    "tmpc": ("robot_bridge", "predictor", "guidance", "mpcc"),
+}
+
+# Config overrides a method puts on its services (under the user's own overrides).
+METHOD_OVERRIDES: dict[str, dict[str, dict]] = {
+    "tmpc": {"mpcc": {"planner": "tmpc"}, "guidance": {"consistency_from_plan": True}},
 }
 
 

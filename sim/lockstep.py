@@ -195,6 +195,10 @@ class LockstepSim:
                     t0 = time.perf_counter()
                     self.contexts[name].tick(t)
                     compute[name].append((time.perf_counter() - t0) * 1e3)
+                    # times inside the tick (T-MPC: each planner's solve, `mpcc_solve`)
+                    parts = getattr(self.contexts[name].node, "tick_timings_ms", None)
+                    for comp, values in (parts() if parts is not None else {}).items():
+                        compute.setdefault(comp, []).extend(values)
 
         compute_ms = {name: np.asarray(v, dtype=float) for name, v in compute.items()}
         record = judge.record(seed, {n: float(np.mean(v)) for n, v in compute_ms.items()

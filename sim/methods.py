@@ -3,6 +3,8 @@
 - `lmpcc`: predictor + MPCC without guidance (the paper's LMPCC baseline);
 - `guidance`: predictor + guidance planner + MPCC following the selected guidance (the paper's
   Guidance-MPCC);
+- `tmpc`: predictor + guidance planner + T-MPC++ (services/mpcc/tmpc.py: K guided MPCCs and an
+  unguided one, the best feasible plan selected; the guidance's consistency follows it);
 - `orca`: predictor + ORCA from the optional `pyrvo` package (a standard crowd-navigation baseline);
 - `straight`: a pure-pursuit follower blind to pedestrians, for testing the framework only.
 
@@ -18,11 +20,11 @@ import inspect
 from dataclasses import dataclass, field
 
 from common.config import WorldConfig
-from common.registry import METHOD_SERVICES, factory
+from common.registry import METHOD_OVERRIDES, METHOD_SERVICES, factory
 from common.runtime.node import Node
 
 METHODS = tuple(METHOD_SERVICES)
-BENCH_METHODS = ("lmpcc", "guidance", "orca")   # `straight` is a test controller, not a method
+BENCH_METHODS = ("lmpcc", "guidance", "tmpc", "orca")   # `straight` is a test controller, not a method
 # services the lockstep simulation builds afresh for every run (cheap); the others of a method
 # are its planners
 PER_RUN_SERVICES = ("robot_bridge", "predictor")
@@ -87,8 +89,8 @@ class Planners:
         m, w, paths = self.method, self.world, self.config_paths
 
         def service(name):
-            return lambda: build_service_node(name, paths.get(name), w,
-                                              **self.overrides.get(name, {}))
+            options = {**METHOD_OVERRIDES.get(m, {}).get(name, {}), **self.overrides.get(name, {})}
+            return lambda: build_service_node(name, paths.get(name), w, **options)
         builders = [service(n) for n in METHOD_SERVICES[m] if n not in PER_RUN_SERVICES]
         if m == "straight":
             from services.baselines.node import PursuitNode

@@ -98,6 +98,10 @@ class GuidanceConfig:
     # previous trajectory (core.GuidancePlanner._reidentify), and the previously selected
     # trajectory's segment IDs survive a replacement (prm.build_graph)
     reidentify_by_topology: bool = True
+    # T-MPC (method `tmpc`): the consistency term sees the class (trajectory ID) of the plan the
+    # MPCC selected (mpcc/plan guidance_id) instead of this planner's own selection, since the
+    # MPCC's choice among its guided planners is what the robot follows
+    consistency_from_plan: bool = False
 
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)

@@ -35,6 +35,7 @@ goal_count: 5                # [goals] goals in the row
 propagation: true            # false: no reintroduction, fresh IDs (ablation)
 resample_min_time_s: 0.05    # [s] a reintroduced node with t below this is resampled halfway
 reidentify_by_topology: true # a path with new segments takes the ID of a UVD-equivalent previous one (beyond the paper)
+consistency_from_plan: false # T-MPC (method tmpc): consistency follows the class of the MPCC's selected plan (mpcc/plan)
 
 smoothing:
   geometric_weight: 25.0     # J_geo (Table I)

@@ -87,6 +87,13 @@ class GuidancePlanner:
         self._previous_level = 0                            # horizon reduction level last used
         self._previous_paths: list[tuple[int, np.ndarray]] = []   # (trajectory ID, geometric path)
 
+    def follow_class(self, trajectory_id: int) -> None:
+        """Take `trajectory_id` as the previously selected trajectory (the class of the plan a
+        T-MPC selected, config.consistency_from_plan); a negative ID (no guided plan) leaves
+        this planner's own selection in place."""
+        if trajectory_id >= 0:
+            self._previous_selected_id = int(trajectory_id)
+
     # ------------------------------------------------------------------ helpers
     def _new_segment_id(self) -> int:
         self._next_segment_id += 1

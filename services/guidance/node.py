@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from common import keys
 from common.config import WorldConfig
-from common.messages import GuidanceTrajectories, PedestrianPredictions, ReferencePath, RobotState
+from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
+                             RobotState)
 from common.runtime.node import Input, Node, Output, TickContext
 from services.guidance.config import GuidanceConfig, load_config
 from services.guidance.core import GuidancePlanner, GuidanceResult
@@ -30,6 +31,8 @@ class GuidanceNode(Node):
         self.rate_hz = config.rate_hz
         self.tick_on = None if config.tick_on == "schedule" else config.tick_on
         self.planner = GuidancePlanner(config, world)
+        if config.consistency_from_plan:   # T-MPC: the selected plan's class (GuidancePlanner.follow_class)
+            self.inputs = type(self).inputs + (Input("plan", keys.MPCC_PLAN, MpccPlan),)
         self.last_result: GuidanceResult | None = None
         self.ticks_without_inputs = 0
 
@@ -39,6 +42,10 @@ class GuidanceNode(Node):
         if state is None or path is None:      # nothing to plan from yet; predictions may be absent
             self.ticks_without_inputs += 1
             return
+        if self.config.consistency_from_plan:
+            plan = ctx.latest("plan")
+            if plan is not None:
+                self.planner.follow_class(int(plan.guidance_id))
         result = self.planner.step(state, ctx.latest("predictions"), path, ctx.now_s)
         self.last_result = result
         ctx.publish("trajectories", result.trajectories)

@@ -52,6 +52,24 @@ class SplineConfig:
 
 
 @dataclass(frozen=True)
+class TmpcConfig:
+    """T-MPC++ (planner 'tmpc', services/mpcc/tmpc.py): `guided_planners` MPCCs each following
+    one of the best distinct guidance trajectories plus (with `unguided`) one MPCC on the
+    reference path, solved in `workers` spawned processes (0: in this process, one after the
+    other); the lowest objective among the feasible plans wins, the planner that follows the
+    previously selected class with its objective multiplied by `consistency_factor`."""
+
+    guided_planners: int = bounded(4, 0, 16)
+    unguided: bool = True
+    consistency_factor: float = bounded(0.75, 0.0, 1.0)
+    # objective compared: 'common' (every plan under one cost, services/mpcc/selection.py) or
+    # 'own' (each solve's own optimal objective)
+    objective: str = choice("common", ("common", "own"))
+    workers: int = bounded(1, 0, 16)
+    worker_timeout_s: float = bounded(5.0, 0.01, 600.0)   # an answer later than this: worker lost
+
+
+@dataclass(frozen=True)
 class MpccConfig:
     """The MPCC of Sec. IV: horizon, weights, constraints, solver and the safety behaviours."""
 
@@ -95,6 +113,8 @@ class MpccConfig:
     turn_in_place_range_m: float = bounded(0.5, 0.0, 10.0)
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
     init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID
+    planner: str = choice("mpcc", ("mpcc", "tmpc"))            # tmpc: parallel guided planners (`tmpc`)
+    tmpc: TmpcConfig = field(default_factory=TmpcConfig)
 
     def validate(self, prefix: str) -> None:
         p = f"{prefix}." if prefix else ""
@@ -103,6 +123,8 @@ class MpccConfig:
             raise ConfigError(f"{p}spline.segments", "the spline window must reach ahead of the robot")
         if self.predictions_forget_age_s < self.predictions_max_age_s:
             raise ConfigError(f"{p}predictions_forget_age_s", "must not be below predictions_max_age_s")
+        if self.tmpc.guided_planners == 0 and not self.tmpc.unguided:
+            raise ConfigError(f"{p}tmpc.guided_planners", "no planner at all (and tmpc.unguided false)")
 
 
 def load_config(path: str | Path | None = None, **overrides) -> MpccConfig:

@@ -263,6 +263,8 @@ class Mpcc:
             status = "escape"
         if out.status == "qp-max-iter":
             extra["qp_note"] = "qp-max-iter"
+        if c.planner == "tmpc":   # T-MPC compares the solves' objectives (services/mpcc/tmpc.py)
+            extra["objective"] = float(self.problem.cost(out.w, p))
         self._warm = out.w.copy()
         self._warm_stamp = now_s
         self._last_plan = LastPlan(now_s, plan_states, u)

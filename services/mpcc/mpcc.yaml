@@ -41,3 +41,11 @@ collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_o
 turn_in_place_range_m: 0.5   # braking, once at rest: turn in place away from a pedestrian predicted within r + r_obs + this of the robot [m]; 0: never
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]
 init_from_guidance: true     # initialise the solver from the guidance trajectory when its selected ID changes
+planner: mpcc                # mpcc | tmpc (T-MPC++: several planners, best plan selected; method tmpc sets it)
+tmpc:                        # planner tmpc (services/mpcc/tmpc.py, docs/tmpc.md)
+  guided_planners: 4         # K: MPCCs following the K best distinct guidance trajectories (by J_select)
+  unguided: true             # plus one MPCC without guidance (T-MPC++)
+  consistency_factor: 0.75   # objective multiplier of the planner following the previously selected class
+  objective: common          # common (every plan under one cost) | own (each solve's optimum)
+  workers: 1                 # worker processes; this process solves a share too (0: all here)
+  worker_timeout_s: 5.0      # an answer later than this drops the worker [s]

@@ -22,6 +22,7 @@ from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictio
 from common.runtime.node import Input, Node, Output, TickContext
 from services.mpcc.config import MpccConfig, load_config
 from services.mpcc.core import Mpcc
+from services.mpcc.tmpc import Tmpc
 
 
 class MpccNode(Node):
@@ -42,7 +43,8 @@ class MpccNode(Node):
         self.world = world
         self.rate_hz = config.rate_hz
         self.tick_on = None if config.tick_on == "schedule" else config.tick_on
-        self.core = Mpcc(config, world)
+        # planner 'tmpc': several MPCCs and a selection (services/mpcc/tmpc.py), same interface
+        self.core = Tmpc(config, world) if config.planner == "tmpc" else Mpcc(config, world)
         self._extra: dict = {"method": "none", "status": "no-state"}
         self.counts = {"ticks": 0, "planned": 0, "braking": 0, "no_state": 0, "no_path": 0}
         self._approach: tuple = (None, None)   # (path, its Polyline) of _stop_approach
@@ -81,9 +83,22 @@ class MpccNode(Node):
         return ref is not None and (ref.length_m - ref.project(np.array([state.x_m, state.y_m]))
                                     <= self.config.stop_approach_m)
 
+    def tick_timings_ms(self) -> dict:
+        """Times [ms] inside the last ticks beyond the tick's own (T-MPC: `mpcc_solve`, each
+        planner's update), for the lockstep simulation's compute components."""
+        take = getattr(self.core, "take_timings_ms", None)
+        return take() if take is not None else {}
+
+    def close(self) -> None:
+        close = getattr(self.core, "close", None)
+        if close is not None:
+            close()
+        super().close()
+
     def diagnostics_extra(self) -> dict:
         keep = ("method", "status", "guidance_age_s", "predictions_age_s", "peds_unknown", "solve_ms",
-                "compute_ms", "iterations", "solver_status", "n_peds", "init")
+                "compute_ms", "iterations", "solver_status", "n_peds", "init", "planners", "feasible",
+                "selected_planner", "selected_class", "workers_lost")
         out = {k: v for k, v in self._extra.items() if k in keep}
         out.update({f"{k}_count": v for k, v in self.counts.items()})
         out["solver"] = self.config.solver

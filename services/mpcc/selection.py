@@ -1,0 +1,100 @@
+"""T-MPC++ selection (de Groot et al., T-RO 2024; the footnote of Section IV-B of the ICRA 2023
+paper: "run a local planner for each guidance trajectory in parallel and choose the best one").
+
+Plain functions on plain data, no solver inside:
+
+- `rank_trajectories`: the guidance trajectories in the order the guidance planner itself ranks
+  them, its selection cost J_select (services/guidance/selection.py, with its consistency term);
+  its trajectories are distinct by construction (UVD-distinct, one per topology class);
+- `assign_trajectories`: which of the K best a guided planner follows; a planner keeps the
+  trajectory ID (topology class) it followed while that ID is among the K best, so its warm start
+  stays in the same class;
+- `common_objective`: one cost for every plan (the LMPCC cost with respect to the reference path),
+  so that plans of planners with different contouring paths and weights compare like with like;
+- `select_plan`: among the feasible plans the lowest objective wins; the plan of the planner that
+  follows the previously selected class has its objective multiplied by the consistency factor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.geometry import Polyline
+from services.mpcc.config import MpccWeights
+from services.mpcc.model import project_points
+
+UNGUIDED_CLASS = -1     # the class of the plan of the MPCC without guidance (LMPCC)
+
+
+@dataclass
+class Candidate:
+    """One planner's outcome of one tick: its class (the guidance trajectory ID it followed, or
+    UNGUIDED_CLASS), whether its plan may be sent, its objective [-] and whatever the caller
+    attaches (`payload`: the plan)."""
+
+    planner: int
+    cls: int
+    feasible: bool
+    objective: float
+    payload: object = field(default=None, repr=False)
+
+
+def rank_trajectories(costs: np.ndarray) -> np.ndarray:
+    """Indices of the guidance trajectories by increasing J_select (ties: lower index first)."""
+    return np.argsort(np.asarray(costs, float), kind="stable")
+
+
+def assign_trajectories(ids: np.ndarray, costs: np.ndarray, previous_ids: list[int],
+                        k: int) -> list[int]:
+    """The trajectory index (into `ids`) each of the k guided planners follows, -1 for none.
+
+    The k best trajectories by `costs` are followed; planner j keeps `previous_ids[j]` (the ID it
+    followed) when that ID is among them, the others take the remaining ones in rank order."""
+    ids = np.asarray(ids)
+    best = [int(i) for i in rank_trajectories(costs)[:k]]
+    out = [-1] * k
+    free = []
+    taken = set()
+    for j in range(k):
+        prev = previous_ids[j] if j < len(previous_ids) else -1
+        match = [i for i in best if int(ids[i]) == prev and i not in taken] if prev >= 0 else []
+        if match:
+            out[j] = match[0]
+            taken.add(match[0])
+        else:
+            free.append(j)
+    rest = [i for i in best if i not in taken]
+    for j, i in zip(free, rest):
+        out[j] = i
+    return out
+
+
+def common_objective(states: np.ndarray, inputs: np.ndarray, reference: Polyline, v_ref_mps: float,
+                     weights: MpccWeights) -> float:
+    """sum_k w_c e_c,k^2 + w_v (v_k - v_ref)^2 + sum_k w_a a_k^2 + w_omega omega_k^2 of a plan
+    (states (N+1, 5) [m, m, rad, m/s, m], inputs (N, 2) [m/s^2, rad/s]) with e_c the lateral
+    distance [m] to the reference path and the LMPCC weights (`weights.contour`): the MPCC's
+    J_local (Sec. IV) without the lag term, whose progress variable differs between planners."""
+    _, foot, tang = project_points(reference, states[:, :2])
+    e = states[:, :2] - foot
+    e_c = tang[:, 0] * e[:, 1] - tang[:, 1] * e[:, 0]
+    j = weights.contour * np.sum(e_c ** 2) + weights.velocity * np.sum((states[:, 3] - v_ref_mps) ** 2)
+    j += weights.acceleration * np.sum(inputs[:, 0] ** 2) + weights.angular_velocity * np.sum(inputs[:, 1] ** 2)
+    return float(j)
+
+
+def select_plan(candidates: list[Candidate], previous_cls: int | None,
+                consistency_factor: float) -> Candidate | None:
+    """The feasible candidate of lowest objective, the objective of the one of class
+    `previous_cls` multiplied by `consistency_factor` (T-MPC++: 0.75); None when none is
+    feasible (the caller brakes). Non-finite objectives count as infeasible."""
+    best, best_score = None, np.inf
+    for c in candidates:
+        if not c.feasible or not np.isfinite(c.objective):
+            continue
+        score = c.objective * (consistency_factor if previous_cls is not None and c.cls == previous_cls
+                               else 1.0)
+        if score < best_score:
+            best, best_score = c, score
+    return best

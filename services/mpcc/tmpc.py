@@ -1,0 +1,400 @@
+"""T-MPC++ (planner 'tmpc'): several MPCCs per update, one plan chosen.
+
+`Tmpc(config, world).step(state, predictions, path, guidance, now_s) -> MpccResult`, the same
+interface as `Mpcc`, so the MPCC node runs either.
+
+- Planners: `tmpc.guided_planners` (K, default 4) MPCC instances, each following one of the K best
+  distinct guidance trajectories as ranked by the guidance planner's own selection cost J_select
+  (services/mpcc/selection.py), plus with `tmpc.unguided` one MPCC without guidance (LMPCC on the
+  reference path). Each is an `Mpcc` built once and reused (its warm start, its guidance ID).
+- Selection: among the feasible plans (status 'ok' or 'escape') the lowest objective wins; the
+  planner that follows the previously selected class (guidance trajectory ID, or the unguided
+  one) has its objective multiplied by `tmpc.consistency_factor` (default 0.75). The selected
+  plan's `guidance_id` is what the guidance planner's consistency sees next
+  (guidance config `consistency_from_plan`).
+- None feasible: the braking plan (services/mpcc/braking.py) along the last plan sent.
+- Parallel: CasADi Function calls hold the GIL (docs/tmpc.md), so threads would solve one after
+  the other; the planners are spread over `tmpc.workers` worker processes (services/mpcc/
+  tmpc_worker.py, started with subprocess) plus this process, which solves its own share while
+  the workers solve theirs. The problem data goes to each worker once per update. A worker
+  whose answer does not come within `tmpc.worker_timeout_s` is dropped: its planners count as
+  infeasible from then on, the others still decide.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pickle
+import select
+import struct
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common.config import WorldConfig
+from common.geometry import Polyline
+from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictions, ReferencePath,
+                             RobotState, VelocityCommand)
+from services.mpcc.braking import Braking, LastPlan
+from services.mpcc.config import MpccConfig
+from services.mpcc.core import Mpcc, MpccResult
+from services.mpcc.model import Rollout
+from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
+                                     common_objective, select_plan)
+
+FEASIBLE = ("ok", "escape")
+
+
+@dataclass
+class TickProblem:
+    """What every planner gets once per update; `assignment[i]` the guidance trajectory index
+    planner i follows (-1: not solved this update; the unguided planner: ignored)."""
+
+    state: RobotState
+    predictions: PedestrianPredictions | None
+    path: ReferencePath
+    guidance: GuidanceTrajectories | None
+    assignment: dict
+    now_s: float
+
+
+@dataclass
+class PlannerOutcome:
+    """One planner's update: plan states (N+1, 5), inputs (N, 2), status, its class, its
+    objectives (own: the solve's optimum; common: services/mpcc/selection.common_objective) and
+    its time [ms] (the whole Mpcc.step, solve included)."""
+
+    planner: int
+    cls: int
+    method: str
+    status: str
+    states: np.ndarray
+    inputs: np.ndarray
+    objective_own: float
+    objective_common: float
+    step_ms: float
+    solve_ms: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.status in FEASIBLE
+
+
+class PlannerBank:
+    """The MPCC instances of one process, by planner index; `unguided` the index of the one
+    without guidance (None: all guided)."""
+
+    def __init__(self, config: MpccConfig, world: WorldConfig, indices: list[int], unguided: int | None):
+        self.config = config
+        self.indices = list(indices)
+        self.unguided = unguided
+        self.planners = {i: Mpcc(config, world) for i in self.indices}
+        self._ref: tuple | None = None
+
+    def reset(self) -> None:
+        for p in self.planners.values():
+            p.reset()
+
+    def _reference(self, path: ReferencePath) -> Polyline | None:
+        key = np.ascontiguousarray(path.waypoints_m, dtype=float).tobytes()
+        if self._ref is None or self._ref[0] != key:
+            try:
+                self._ref = (key, Polyline(path.waypoints_m))
+            except ValueError:
+                self._ref = (key, None)
+        return self._ref[1]
+
+    def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
+        out = []
+        ref = self._reference(pb.path)
+        for i, planner in self.planners.items():
+            if i == self.unguided:
+                guidance, cls = None, UNGUIDED_CLASS
+            else:
+                j = pb.assignment.get(i, -1)
+                if pb.guidance is None or j < 0:
+                    continue
+                guidance = dataclasses.replace(pb.guidance, selected=j)
+                cls = int(pb.guidance.ids[j])
+            r = planner.step(pb.state, pb.predictions, pb.path, guidance, pb.now_s)
+            common = math.inf
+            if r.status in FEASIBLE and ref is not None:
+                common = common_objective(r.plan.states, r.plan.inputs, ref, float(pb.path.v_ref_mps),
+                                          self.config.weights)
+            if i != self.unguided and r.method != "guidance":
+                cls = UNGUIDED_CLASS   # the guidance was not usable: it planned as LMPCC
+            out.append(PlannerOutcome(i, cls, r.method, r.status, r.plan.states, r.plan.inputs,
+                                      float(r.extra.get("objective", math.inf)), common,
+                                      float(r.compute_ms), float(r.extra.get("solve_ms", 0.0))))
+        return out
+
+
+# ---------------------------------------------------------------- worker processes (framing)
+def write_frame(stream, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(struct.pack("<I", len(data)) + data)
+    stream.flush()
+
+
+def read_frame(stream):
+    head = _read_exact(stream, 4)
+    if head is None:
+        return None
+    (n,) = struct.unpack("<I", head)
+    data = _read_exact(stream, n)
+    return None if data is None else pickle.loads(data)
+
+
+def _read_exact(stream, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        chunk = stream.read(n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return buf
+
+
+class _Worker:
+    """A spawned worker process holding a PlannerBank (services/mpcc/tmpc_worker.py), reached
+    through its stdin/stdout with length-prefixed pickles (both ends are this code)."""
+
+    def __init__(self, config: MpccConfig, world: WorldConfig, indices: list[int],
+                 unguided: int | None, timeout_s: float):
+        root = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self.indices = list(indices)
+        self.timeout_s = timeout_s
+        self.proc = subprocess.Popen([sys.executable, "-m", "services.mpcc.tmpc_worker"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=root)
+        self.alive = True
+        write_frame(self.proc.stdin, ("init", config, world, self.indices, unguided))
+        self._pending = False
+
+    def start_ready(self) -> None:
+        # building the instances takes seconds: wait for it once, without a deadline per update
+        if self._receive(max(self.timeout_s, 120.0)) is None:
+            self.lose()
+
+    def send(self, message) -> None:
+        if not self.alive:
+            return
+        try:
+            write_frame(self.proc.stdin, message)
+            self._pending = True
+        except (BrokenPipeError, OSError):
+            self.lose()
+
+    def receive(self):
+        if not self.alive or not self._pending:
+            return None
+        self._pending = False
+        answer = self._receive(self.timeout_s)
+        if answer is None:
+            self.lose()
+        return answer
+
+    def _receive(self, timeout_s: float):
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        if not ready:
+            return None
+        try:
+            return read_frame(self.proc.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            return None
+
+    def lose(self) -> None:
+        """Dropped (late, dead or garbled): it is not asked again; its answers are not read."""
+        self.alive = False
+        self.close()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                write_frame(self.proc.stdin, ("close",))
+                self.proc.stdin.close()
+                self.proc.wait(timeout=2.0)
+            except (OSError, subprocess.TimeoutExpired, ValueError):
+                self.proc.kill()
+                self.proc.wait()
+        for s in (self.proc.stdin, self.proc.stdout):
+            try:
+                s.close()
+            except (OSError, ValueError):
+                pass
+
+
+class PlannerPool:
+    """The planners spread over `workers` worker processes and this process (planner i in lane
+    i mod (workers + 1), lane 0 here); `solve` sends the problem to the workers, solves this
+    process's share meanwhile, then collects the workers' answers."""
+
+    def __init__(self, config: MpccConfig, world: WorldConfig, n_planners: int, unguided: int | None):
+        lanes = config.tmpc.workers + 1
+        by_lane = [[i for i in range(n_planners) if i % lanes == lane] for lane in range(lanes)]
+        self.local = PlannerBank(config, world, by_lane[0], unguided)
+        self.workers = [_Worker(config, world, idx, unguided, config.tmpc.worker_timeout_s)
+                        for idx in by_lane[1:] if idx]
+        for w in self.workers:
+            w.start_ready()
+
+    def reset(self) -> None:
+        self.local.reset()
+        for w in self.workers:
+            w.send(("reset",))
+        for w in self.workers:
+            w.receive()
+
+    def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
+        for w in self.workers:
+            w.send(("solve", pb))
+        out = self.local.solve(pb)
+        for w in self.workers:
+            answer = w.receive()
+            if answer is not None:
+                out.extend(answer)
+        return sorted(out, key=lambda o: o.planner)
+
+    @property
+    def lost(self) -> int:
+        return sum(not w.alive for w in self.workers)
+
+    def close(self) -> None:
+        for w in self.workers:
+            w.close()
+
+
+@dataclass
+class _Selected:
+    cls: int | None = None           # the class selected last (None: none yet)
+    last_plan: LastPlan | None = None
+    followed: list = field(default_factory=list)   # trajectory ID each guided planner followed
+
+
+class Tmpc:
+    """T-MPC++ with the `Mpcc` interface; `close()` stops its worker processes."""
+
+    def __init__(self, config: MpccConfig, world: WorldConfig):
+        self.config = config
+        self.world = world
+        self.robot = world.robot
+        self.h = config.dt_s
+        self.N = config.horizon_steps
+        t = config.tmpc
+        self.k = t.guided_planners
+        self.unguided = self.k if t.unguided else None
+        self.pool = PlannerPool(config, world, self.k + (1 if t.unguided else 0), self.unguided)
+        self._braking = Braking(config, world, Rollout(self.N, self.h))
+        self.timings_ms: dict[str, list] = {"mpcc_solve": []}
+        self.reset()
+
+    def reset(self) -> None:
+        self.pool.reset()
+        self._sel = _Selected(followed=[-1] * self.k)
+        self._last_guidance: GuidanceTrajectories | None = None
+        self._last_predictions: PedestrianPredictions | None = None
+        self._seq = 0
+
+    def close(self) -> None:
+        self.pool.close()
+
+    # ------------------------------------------------------------------ the update
+    def step(self, state: RobotState, predictions: PedestrianPredictions | None, path: ReferencePath,
+             guidance: GuidanceTrajectories | None, now_s: float) -> MpccResult:
+        """One update: every planner's solve, the selection, the command. Never raises: an
+        unexpected error brakes with status braking:internal-error."""
+        t0 = time.perf_counter()
+        extra: dict = {}
+        if predictions is not None:
+            self._last_predictions = predictions
+        try:
+            motion = self._plan(state, predictions, path, guidance, now_s, extra)
+        except Exception as exc:  # noqa: BLE001 - the control loop must always get a command
+            extra = {"error": f"{type(exc).__name__}: {exc}"[:200]}
+            motion = self._brake("internal-error", state, now_s)
+        result = self._send(motion, now_s)
+        result.compute_ms = (time.perf_counter() - t0) * 1e3
+        if predictions is not None and math.isfinite(predictions.stamp_s):
+            result.plan = dataclasses.replace(result.plan, predictions_stamp_s=float(predictions.stamp_s))
+        if self._last_guidance is not None:
+            result.plan = dataclasses.replace(result.plan,
+                                              guidance_stamp_s=float(self._last_guidance.stamp_s))
+        result.extra = {**extra, "method": result.method, "status": result.status,
+                        "compute_ms": result.compute_ms}
+        return result
+
+    def _usable_guidance(self, guidance, now_s: float) -> GuidanceTrajectories | None:
+        # as Mpcc: an iteration without trajectories does not end the guidance; its age does
+        if guidance is not None and 0 <= guidance.selected < guidance.count:
+            self._last_guidance = guidance
+        g = self._last_guidance
+        if g is None:
+            return None
+        age = now_s - g.stamp_s
+        return g if -1.0 <= age <= self.config.guidance_max_age_s else None
+
+    def _plan(self, state, predictions, path, guidance, now_s, extra) -> dict:
+        g = self._usable_guidance(guidance, now_s)
+        assignment = {}
+        if g is not None and self.k > 0:
+            idx = assign_trajectories(g.ids, g.costs, self._sel.followed, self.k)
+            assignment = {j: i for j, i in enumerate(idx)}
+            self._sel.followed = [int(g.ids[i]) if i >= 0 else -1 for i in idx]
+        outcomes = self.pool.solve(TickProblem(state, predictions, path, g, assignment, now_s))
+        self.timings_ms["mpcc_solve"].extend(o.step_ms for o in outcomes)
+        own = self.config.tmpc.objective == "own"
+        cands = [Candidate(o.planner, o.cls, o.feasible,
+                           o.objective_own if own else o.objective_common, o) for o in outcomes]
+        best = select_plan(cands, self._sel.cls, self.config.tmpc.consistency_factor)
+        extra["planners"] = len(outcomes)
+        extra["feasible"] = sum(c.feasible for c in cands)
+        extra["solve_ms"] = max((o.step_ms for o in outcomes), default=0.0)
+        extra["workers_lost"] = self.pool.lost
+        if best is None:
+            return self._brake("none-feasible", state, now_s)
+        o: PlannerOutcome = best.payload
+        self._sel.cls = o.cls
+        self._sel.last_plan = LastPlan(now_s, o.states, o.inputs)
+        extra["selected_planner"] = o.planner
+        extra["selected_class"] = o.cls
+        return {"status": o.status, "method": o.method, "guidance_id": o.cls if o.cls >= 0 else -1,
+                "states": o.states, "inputs": o.inputs, "solve_ms": o.solve_ms}
+
+    def _brake(self, reason: str, state: RobotState, now_s: float) -> dict:
+        x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
+        if not np.all(np.isfinite(x0)):
+            x0 = None
+        b = self._braking.plan(x0, now_s, self._sel.last_plan, self._pedestrians(now_s))
+        return {"status": f"braking:{reason}", "method": "lmpcc", "guidance_id": -1,
+                "states": b.states, "inputs": b.inputs, "accel": b.accel_mps2, "solve_ms": 0.0}
+
+    def _pedestrians(self, now_s: float) -> np.ndarray | None:
+        """Predicted pedestrian positions (n, N+1, 2) at now + k h for the braking plan's turn."""
+        pred = self._last_predictions
+        if pred is None or pred.count == 0 or now_s - pred.stamp_s > self.config.predictions_forget_age_s:
+            return None
+        pos = pred.positions_at(now_s + self.h * np.arange(self.N + 1))
+        return pos[np.all(np.isfinite(pos.reshape(pos.shape[0], -1)), axis=1)]
+
+    def _send(self, m: dict, now_s: float) -> MpccResult:
+        self._seq += 1
+        accel = m.get("accel", float(m["inputs"][0, 0]))
+        cmd = VelocityCommand(stamp_s=now_s, v_mps=float(m["states"][1, 3]),
+                              omega_radps=float(m["inputs"][0, 1]), accel_mps2=float(accel),
+                              valid_for_s=self.config.command_valid_for_s, seq=self._seq,
+                              status=m["status"])
+        plan = MpccPlan(stamp_s=now_s, dt_s=self.h, method=m["method"], status=m["status"],
+                        states=m["states"], inputs=m["inputs"], guidance_id=int(m["guidance_id"]),
+                        solve_ms=float(m["solve_ms"]))
+        return MpccResult(cmd, plan, m["status"], m["method"], 0.0)
+
+    def take_timings_ms(self) -> dict[str, list]:
+        """The per-solve times [ms] since the last call (component `mpcc_solve`)."""
+        out, self.timings_ms = self.timings_ms, {"mpcc_solve": []}
+        return out

@@ -1,0 +1,170 @@
+"""T-MPC++ (method `tmpc`): selection with the consistency factor on constructed costs, the
+assignment of the K best guidance trajectories, braking when no plan is feasible, the guidance's
+consistency fed by the selected plan, and lockstep runs on real solves (in worker processes)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.config import ConfigError, WorldConfig
+from common.messages import MpccPlan, PedestrianPredictions, ReferencePath, RobotState
+from common import keys
+from common.runtime.node import Bus, BusContext
+from services.mpcc.config import load_config
+from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
+                                     common_objective, select_plan)
+from services.mpcc.tmpc import PlannerOutcome, Tmpc
+from sim.lockstep import run_once
+from sim.metrics import SUCCESS
+from sim.scenarios import load_scenario
+
+ROAD = ReferencePath(stamp_s=0.0, road_width_m=6.0, v_ref_mps=2.0,
+                     waypoints_m=np.array([[0.0, 0.0], [40.0, 0.0]]))
+
+
+def _cands(*specs):
+    return [Candidate(i, cls, feasible, obj) for i, (cls, obj, feasible) in enumerate(specs)]
+
+
+def test_lowest_feasible_objective_wins():
+    c = _cands((3, 10.0, True), (5, 8.0, True), (UNGUIDED_CLASS, 6.0, False))
+    assert select_plan(c, None, 0.75).cls == 5          # 6.0 is infeasible
+    assert select_plan(c, 7, 0.75).cls == 5             # a class no longer present: no discount
+
+
+def test_consistency_factor_keeps_the_previous_class():
+    c = _cands((3, 10.0, True), (5, 8.0, True))
+    assert select_plan(c, 3, 0.75).cls == 3             # 10 * 0.75 = 7.5 < 8
+    assert select_plan(c, 3, 0.85).cls == 5             # 8.5 > 8
+    assert select_plan(c, 3, 1.0).cls == 5              # factor 1: plain lowest objective
+    assert select_plan(c, 5, 0.75).cls == 5
+    # the unguided planner is a class too
+    u = _cands((UNGUIDED_CLASS, 10.0, True), (4, 7.6, True))
+    assert select_plan(u, UNGUIDED_CLASS, 0.75).cls == UNGUIDED_CLASS   # 7.5 < 7.6
+
+
+def test_none_feasible_or_non_finite_selects_nothing():
+    assert select_plan(_cands((3, 1.0, False), (5, 2.0, False)), 3, 0.75) is None
+    assert select_plan(_cands((3, math.nan, True), (5, math.inf, True)), None, 0.75) is None
+    assert select_plan([], None, 0.75) is None
+
+
+def test_assignment_takes_the_k_best_and_keeps_each_planners_class():
+    ids = np.array([11, 12, 13, 14, 15, 16])
+    costs = np.array([5.0, 1.0, 4.0, 2.0, 3.0, 9.0])
+    # fresh: the 4 best by J_select in rank order (12, 14, 15, 13)
+    assert assign_trajectories(ids, costs, [-1] * 4, 4) == [1, 3, 4, 2]
+    # planner 2 followed 13 and planner 0 followed 16 (now 6th): 13 stays with planner 2
+    assert assign_trajectories(ids, costs, [16, -1, 13, -1], 4) == [1, 3, 2, 4]
+    # fewer trajectories than planners: the rest follow none
+    assert assign_trajectories(ids[:2], costs[:2], [-1] * 4, 4) == [1, 0, -1, -1]
+
+
+def test_common_objective_prefers_the_plan_at_speed_on_the_path():
+    w = load_config().weights
+    n = 41
+    x = np.linspace(0.0, 8.0, n)
+    on_path = np.column_stack([x, np.zeros(n), np.zeros(n), np.full(n, 2.0), x])
+    aside = on_path.copy()
+    aside[:, 1] = 1.0
+    slow = on_path.copy()
+    slow[:, 3] = 1.0
+    u = np.zeros((n - 1, 2))
+    from common.geometry import Polyline
+    ref = Polyline(ROAD.waypoints_m)
+    j = [common_objective(s, u, ref, 2.0, w) for s in (on_path, aside, slow)]
+    assert j[0] == pytest.approx(0.0)
+    assert j[1] == pytest.approx(w.contour * n)
+    assert j[2] == pytest.approx(w.velocity * n)
+
+
+def test_config_refuses_no_planner_at_all():
+    with pytest.raises(ConfigError, match="tmpc.guided_planners"):
+        load_config(tmpc={"guided_planners": 0, "unguided": False})
+
+
+def _empty(t_s):
+    return PedestrianPredictions(stamp_s=t_s, dt_s=0.05, radius_m=0.3, ids=np.zeros(0, np.int64),
+                                 positions_m=np.zeros((0, 41, 2)), velocities_mps=np.zeros((0, 2)),
+                                 covariances_m2=np.zeros((0, 41, 2, 2)))
+
+
+def test_none_feasible_brakes_along_the_last_selected_plan():
+    world = WorldConfig()
+    tm = Tmpc(load_config(planner="tmpc", tmpc={"guided_planners": 1, "workers": 0}), world)
+    try:
+        state = RobotState(stamp_s=0.0, x_m=0.0, y_m=0.0, heading_rad=0.0, v_mps=1.5)
+        first = tm.step(state, _empty(0.0), ROAD, None, 0.0)
+        assert first.status == "ok" and first.method == "lmpcc"   # no guidance: the unguided plan
+        n = tm.N
+
+        def infeasible(pb):
+            return [PlannerOutcome(i, UNGUIDED_CLASS, "lmpcc", "braking:infeasible",
+                                   np.zeros((n + 1, 5)), np.zeros((n, 2)), 1.0, 1.0, 1.0, 1.0)
+                    for i in range(2)]
+        tm.pool.solve = infeasible
+        state = RobotState(stamp_s=0.05, x_m=0.075, y_m=0.0, heading_rad=0.0, v_mps=1.5)
+        r = tm.step(state, _empty(0.05), ROAD, None, 0.05)
+        brake = world.robot.brake_accel_mps2
+        assert r.status == "braking:none-feasible"
+        assert r.command.accel_mps2 == pytest.approx(brake)
+        assert r.command.v_mps == pytest.approx(1.5 + brake * tm.h)
+        v = r.plan.states[:, 3]
+        assert np.all(np.diff(v) <= 1e-9) and v[-1] == pytest.approx(max(1.5 + brake * n * tm.h, 0.0))
+        assert np.all(np.isfinite(r.plan.states)) and r.plan.guidance_id == -1
+    finally:
+        tm.close()
+
+
+def test_guidance_consistency_sees_the_selected_plan():
+    from services.guidance.node import build_node
+    node = build_node(consistency_from_plan=True)
+    seen = []
+    node.planner.follow_class = seen.append
+    bus = Bus()
+    ctx = BusContext(node, bus)
+    bus.publish(keys.MPCC_PLAN, MpccPlan(stamp_s=0.0, dt_s=0.05, method="guidance", status="ok",
+                                      states=np.zeros((41, 5)), inputs=np.zeros((40, 2)), guidance_id=7))
+    bus.publish(keys.ROBOT_STATE, RobotState(stamp_s=0.0, x_m=0.0, y_m=0.0, heading_rad=0.0, v_mps=1.0))
+    bus.publish(keys.PATH_REFERENCE, ROAD)
+    ctx.tick(0.0)
+    assert seen == [7]
+    assert node.last_result is not None and node.last_result.trajectories.count >= 1
+    # the plain guidance node has no such input
+    assert "plan" not in {i.name for i in build_node().inputs}
+
+
+def test_follow_class_sets_the_previous_selection():
+    from services.guidance.node import build_node
+    planner = build_node().planner
+    planner.follow_class(9)
+    assert planner._previous_selected_id == 9
+    planner.follow_class(-1)            # no guided plan selected: the own selection stays
+    assert planner._previous_selected_id == 9
+
+
+@pytest.fixture(scope="module")
+def headon():
+    return load_scenario("headon-2")
+
+
+def test_lockstep_tmpc_headon_no_collision_in_worker_processes(headon):
+    result, sim = run_once(headon, "tmpc", 0)
+    try:
+        rec = result.record
+        assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
+        assert rec.min_clearance_m > 0.0
+        mpcc = sim.nodes["mpcc"].core
+        assert isinstance(mpcc, Tmpc) and mpcc.pool.workers and mpcc.pool.lost == 0
+        ticks = result.compute_ms["mpcc"].size
+        # every tick solved the unguided planner and at least one guided one
+        assert result.compute_ms["mpcc_solve"].size >= 2 * ticks
+    finally:
+        sim.close()
+    # the same run with every planner in this process: the same motion (parallel changes nothing)
+    seq, sim2 = run_once(headon, "tmpc", 0, overrides={"mpcc": {"tmpc": {"workers": 0}}})
+    sim2.close()
+    assert seq.record.duration_s == rec.duration_s
+    assert seq.record.min_clearance_m == pytest.approx(rec.min_clearance_m, abs=1e-9)
