@@ -239,6 +239,7 @@ class PlannerPool:
         lanes = config.tmpc.workers + 1
         by_lane = [[i for i in range(n_planners) if i % lanes == lane] for lane in range(lanes)]
         self.local = PlannerBank(config, world, by_lane[0], unguided)
+        self.last_ms: dict[str, float] = {}
         self.workers = [_Worker(config, world, idx, unguided, config.tmpc.worker_timeout_s)
                         for idx in by_lane[1:] if idx]
         for w in self.workers:
@@ -252,13 +253,21 @@ class PlannerPool:
             w.receive()
 
     def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
+        """Every planner's outcome; `last_ms` the update's parts [ms]: `send` (pickling and
+        writing the problem to the workers), `local` (this process's share), `wait` (for the
+        workers' answers after that, reading them included)."""
+        t0 = time.perf_counter()
         for w in self.workers:
             w.send(("solve", pb))
+        t1 = time.perf_counter()
         out = self.local.solve(pb)
+        t2 = time.perf_counter()
         for w in self.workers:
             answer = w.receive()
             if answer is not None:
                 out.extend(answer)
+        t3 = time.perf_counter()
+        self.last_ms = {"send": (t1 - t0) * 1e3, "local": (t2 - t1) * 1e3, "wait": (t3 - t2) * 1e3}
         return sorted(out, key=lambda o: o.planner)
 
     @property
@@ -348,6 +357,8 @@ class Tmpc:
             self._sel.followed = [int(g.ids[i]) if i >= 0 else -1 for i in idx]
         outcomes = self.pool.solve(TickProblem(state, predictions, path, g, assignment, now_s))
         self.timings_ms["mpcc_solve"].extend(o.step_ms for o in outcomes)
+        for part, ms in getattr(self.pool, "last_ms", {}).items():
+            self.timings_ms.setdefault(f"mpcc_{part}", []).append(ms)
         own = self.config.tmpc.objective == "own"
         cands = [Candidate(o.planner, o.cls, o.feasible,
                            o.objective_own if own else o.objective_common, o) for o in outcomes]
@@ -395,6 +406,7 @@ class Tmpc:
         return MpccResult(cmd, plan, m["status"], m["method"], 0.0)
 
     def take_timings_ms(self) -> dict[str, list]:
-        """The per-solve times [ms] since the last call (component `mpcc_solve`)."""
+        """The times [ms] since the last call: `mpcc_solve` each planner's update, `mpcc_send`,
+        `mpcc_local`, `mpcc_wait` the parts of each update (PlannerPool.solve)."""
         out, self.timings_ms = self.timings_ms, {"mpcc_solve": []}
         return out
