@@ -160,6 +160,16 @@ def _read_exact(stream, n: int) -> bytes | None:
     return buf
 
 
+def _grow_pipe(stream, size: int = 1 << 20) -> None:
+    """Linux: a pipe buffer of `size` bytes (F_SETPIPE_SZ), so that writing a crowd's problem
+    (more than the default 64 KiB) does not wait for the worker to read it; else unchanged."""
+    try:
+        import fcntl
+        fcntl.fcntl(stream.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), size)
+    except (ImportError, OSError, ValueError):
+        pass
+
+
 class _Worker:
     """A spawned worker process holding a PlannerBank (services/mpcc/tmpc_worker.py), reached
     through its stdin/stdout with length-prefixed pickles (both ends are this code)."""
@@ -173,6 +183,8 @@ class _Worker:
         self.timeout_s = timeout_s
         self.proc = subprocess.Popen([sys.executable, "-m", "services.mpcc.tmpc_worker"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=root)
+        for stream in (self.proc.stdin, self.proc.stdout):
+            _grow_pipe(stream)
         self.alive = True
         write_frame(self.proc.stdin, ("init", config, world, self.indices, unguided))
         self._pending = False
@@ -231,13 +243,20 @@ class _Worker:
 
 
 class PlannerPool:
-    """The planners spread over `workers` worker processes and this process (planner i in lane
-    i mod (workers + 1), lane 0 here); `solve` sends the problem to the workers, solves this
+    """The planners spread over `workers` worker processes and this process (lane 0); `solve` sends the problem to the workers, solves this
     process's share meanwhile, then collects the workers' answers."""
 
     def __init__(self, config: MpccConfig, world: WorldConfig, n_planners: int, unguided: int | None):
         lanes = config.tmpc.workers + 1
-        by_lane = [[i for i in range(n_planners) if i % lanes == lane] for lane in range(lanes)]
+        # dealt out by how often each one solves: the best-ranked guided planner and the
+        # unguided one in every update, the lower-ranked guided ones only when the guidance found
+        # that many trajectories; the first to a worker (this process also sends and selects)
+        order = [i for i in range(n_planners) if i != unguided]
+        if unguided is not None:
+            order.insert(min(1, len(order)), unguided)
+        by_lane = [[] for _ in range(lanes)]
+        for pos, i in enumerate(order):
+            by_lane[(pos + 1) % lanes].append(i)
         self.local = PlannerBank(config, world, by_lane[0], unguided)
         self.last_ms: dict[str, float] = {}
         self.workers = [_Worker(config, world, idx, unguided, config.tmpc.worker_timeout_s)
