@@ -168,3 +168,22 @@ def test_lockstep_tmpc_headon_no_collision_in_worker_processes(headon):
     sim2.close()
     assert seq.record.duration_s == rec.duration_s
     assert seq.record.min_clearance_m == pytest.approx(rec.min_clearance_m, abs=1e-9)
+
+
+def test_a_killed_worker_is_dropped_and_the_others_still_decide():
+    tm = Tmpc(load_config(planner="tmpc", tmpc={"guided_planners": 1, "workers": 1}), WorldConfig())
+    try:
+        worker = tm.pool.workers[0]
+        assert tm.pool.local.indices and worker.indices     # one planner here, one there
+        state = RobotState(stamp_s=0.0, x_m=0.0, y_m=0.0, heading_rad=0.0, v_mps=1.5)
+        assert tm.step(state, _empty(0.0), ROAD, None, 0.0).extra["workers_lost"] == 0
+        worker.proc.kill()          # the worker process this test started (by its Popen)
+        worker.proc.wait()
+        for k in range(1, 4):
+            t = 0.05 * k
+            state = RobotState(stamp_s=t, x_m=1.5 * t, y_m=0.0, heading_rad=0.0, v_mps=1.5)
+            r = tm.step(state, _empty(t), ROAD, None, t)
+            assert r.extra["workers_lost"] == 1
+            assert r.status == "ok" and np.all(np.isfinite(r.plan.states))
+    finally:
+        tm.close()
