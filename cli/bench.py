@@ -1,5 +1,6 @@
-"""`gmpcc bench`: lockstep benchmark runs by default; `gmpcc bench transport`, `gmpcc bench solver`
-and `gmpcc bench codec` are micro-benchmarks. Each kind lives in its own module."""
+"""`gmpcc bench`: lockstep benchmark runs by default; `gmpcc bench transport`, `gmpcc bench solver`,
+`gmpcc bench codec` and `gmpcc bench safety` are micro-benchmarks. Each kind lives in its own
+module."""
 from __future__ import annotations
 
 import importlib
@@ -11,6 +12,7 @@ KINDS = {
     "solver": "cli.bench_solver",         # MPCC solver vs Opti + ipopt on recorded inputs
     "guidance": "cli.bench_guidance",     # guidance planner stage timings
     "latency": "cli.bench_latency",       # detection -> command, four processes
+    "safety": "cli.bench_safety",         # the robot bridge's safety layer per tick
 }
 LOCKSTEP = "cli.bench_lockstep"           # --scenarios/--methods/--runs ...
 

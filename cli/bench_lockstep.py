@@ -341,8 +341,8 @@ def markdown_table(doc: dict) -> str:
         f"Paper: {PAPER_RUNS} runs, C++ on an Intel i5 at 2.6 GHz (durations not comparable: road length unknown).",
         "",
         "| scenario | method | source | task duration [s] | collisions | timeouts | computation [ms] "
-        "| high-level planning [ms] | min clearance [m] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| high-level planning [ms] | min clearance [m] | safety [% of ticks] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, per_method in doc["results"].items():
         title = SCENARIO_TITLES.get(label, label)
@@ -353,7 +353,7 @@ def markdown_table(doc: dict) -> str:
                 (d, ds), col, (c, cs), hl = paper
                 hl_s = f"{hl[0]:.1f} ({hl[1]:.1f})" if hl else "-"
                 lines.append(f"| {title} | {mtitle} | paper | {d:.1f} ({ds:.1f}) | {col} | - "
-                             f"| {c:.1f} ({cs:.1f}) | {hl_s} | - |")
+                             f"| {c:.1f} ({cs:.1f}) | {hl_s} | - | - |")
             comp = m["compute_ms"]
             local = comp.get("mpcc") or comp.get("orca") or comp.get("straight")
             clear = m["min_clearance_m"]
@@ -362,10 +362,19 @@ def markdown_table(doc: dict) -> str:
                 f"| {m['collision_runs']} / {m['runs']} | {m['timeouts']}"
                 f"{' (' + str(m['errors']) + ' failed)' if m['errors'] else ''} "
                 f"| {_mean_std(local)} | {_mean_std(comp.get('guidance'))} "
-                f"| {'-' if clear is None else f'{clear:.2f}'} |")
+                f"| {'-' if clear is None else f'{clear:.2f}'} | {_safety_share(m)} |")
     if cfg.get("skipped_methods"):
         lines += ["", "Skipped: " + "; ".join(f"{k}: {v}" for k, v in cfg["skipped_methods"].items())]
     return "\n".join(lines) + "\n"
+
+
+def _safety_share(m: dict) -> str:
+    """Ticks on which the robot bridge's safety layer changed the command, in % of its ticks,
+    and in how many runs."""
+    ticks = m.get("bridge_ticks") or 0
+    if not ticks:
+        return "-"
+    return f"{100.0 * m['safety_ticks'] / ticks:.2f} ({m['safety_runs']} runs)"
 
 
 def run(args) -> int:

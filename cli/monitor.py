@@ -14,6 +14,9 @@ Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
            "compute_ms": {"p50", "p95", "max"}, "overruns", "rejected", "inputs": {...},
            "links": {ENDPOINT: IDENTITY or null}}}, "not_linked": [TEXT, ...],
            "mission": {"id", "state", "reason", "progress_m", "remaining_m", ...} or null}
+          and for the robot bridge "safety": {"enabled", "reason" (last tick's, "" when it
+          passed), "interventions" (ticks), "stops" (ticks braked), "source" (predictions,
+          detections or none), "ms_p50", "ms_max"}; the table shows it in a line of its own.
 ("links" only for a service that connects to endpoints, "not_linked" only when one has no link)
 
 Links: a service's connect endpoints without a link (its diagnostics' links; with TLS a failed
@@ -107,6 +110,8 @@ class MonitorState:
             links = (d.extra or {}).get("links") if d else None
             if links:   # a service that connects to other endpoints
                 services[name]["links"] = dict(links)
+            if d and "safety_enabled" in d.extra:   # the robot bridge's safety layer
+                services[name]["safety"] = {k: d.extra.get(f"safety_{k}") for k in SAFETY_FIELDS}
         not_linked = [f"{name} -> {ep}" for name, s in services.items() if s["alive"]
                       for ep, who in s.get("links", {}).items() if who is None]
         not_linked += [f"monitor -> {ep}: {self.own_reasons.get(ep, 'no link')}"
@@ -116,6 +121,10 @@ class MonitorState:
         if not_linked:
             snap["not_linked"] = not_linked
         return snap
+
+
+# the robot bridge's safety layer, as its diagnostics give it (extra "safety_<field>")
+SAFETY_FIELDS = ("enabled", "reason", "interventions", "stops", "source", "ms_p50", "ms_max")
 
 
 def _fmt(value, spec: str) -> str:
@@ -146,6 +155,14 @@ def render_table(snapshot: dict) -> str:
     if mission is not None:
         rows.append("MISSION: " + describe(m.MissionStatus(**{
             k: v for k, v in mission.items() if k != "type"})))
+    for name, s in snapshot["services"].items():
+        sf = s.get("safety")
+        if sf:
+            state = "on" if sf["enabled"] else "OFF"
+            rows.append(f"{name} safety {state}: last {sf['reason'] or 'passed'}, "
+                        f"{sf['interventions']} ticks intervened ({sf['stops']} braking), "
+                        f"pedestrians from {sf['source']}, check {_fmt(sf['ms_p50'], '.2f')}/"
+                        f"{_fmt(sf['ms_max'], '.2f')} ms p50/max")
     return "\n".join(rows)
 
 

@@ -52,6 +52,20 @@ class Polyline:
         i = int(np.argmin(d))
         return float(self.s_m[i] + t_clipped[i])
 
+    def distance_m(self, p_m, segments=None) -> np.ndarray:
+        """Distance [m] from each point (..., 2) to the path, its first and last segments
+        extended beyond the ends (the road goes on), as in `project`. `segments`: indices of
+        the segments to measure to (default all), to keep long paths cheap."""
+        p = np.asarray(p_m, dtype=float)
+        last = len(self._seg_len) - 1
+        idx = np.arange(last + 1) if segments is None else np.asarray(segments, dtype=int)
+        rel = p[..., None, :] - self.points_m[idx]                  # (..., segments, 2)
+        along = np.einsum("...sj,sj->...s", rel, self._tangents[idx])
+        along = np.clip(along, np.where(idx == 0, -np.inf, 0.0),
+                        np.where(idx == last, np.inf, self._seg_len[idx]))
+        d = np.linalg.norm(rel - along[..., None] * self._tangents[idx], axis=-1)
+        return d.min(axis=-1)
+
     def past_end(self, p_m: np.ndarray) -> bool:
         """True once p lies beyond the path's end (across the normal through the last point):
         the success condition of EXPERIMENTS.md (x > 25 on the straight road)."""

@@ -139,12 +139,15 @@ class PedestrianPredictions:
         return np.sqrt(np.maximum(lam_max, 0.0))
 
 
-@message("robot.state")
+@message("robot.state", version=2)   # 2: safety_reason, safety_interventions
 class RobotState:
     """The robot's state as the robot bridge measures (or simulates) it.
 
     `applied_accel_mps2` / `applied_omega_radps` are the inputs actually applied after clipping;
-    `watchdog_braking` is true while the bridge is stopping the robot because commands stopped.
+    `watchdog_braking` is true while the bridge is stopping the robot because commands stopped;
+    `safety_reason` is why the bridge's safety layer changed this tick's command ("" when it let
+    it through: "safety:slow:pedestrian", "safety:stop:geofence", ...), `safety_interventions`
+    on how many ticks it has done so.
     """
 
     stamp_s: float
@@ -157,6 +160,8 @@ class RobotState:
     applied_omega_radps: float = 0.0
     watchdog_braking: bool = False
     cmd_rejected: int = 0
+    safety_reason: str = ""
+    safety_interventions: int = 0
 
 
 @message("robot.cmd")

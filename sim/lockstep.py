@@ -197,8 +197,10 @@ class LockstepSim:
                     compute[name].append((time.perf_counter() - t0) * 1e3)
 
         compute_ms = {name: np.asarray(v, dtype=float) for name, v in compute.items()}
-        record = judge.record(seed, {n: float(np.mean(v)) for n, v in compute_ms.items()
-                                     if v.size})
+        bridge = self.contexts["robot_bridge"].node
+        record = dataclasses.replace(
+            judge.record(seed, {n: float(np.mean(v)) for n, v in compute_ms.items() if v.size}),
+            safety_ticks=bridge.safety_interventions, bridge_ticks=bridge.ticks)
         return judge.run_result(self.scenario, self.method, seed, record, compute_ms=compute_ms,
                                 step_s=step, plans=plans, guidance=guidance,
                                 road_width_m=world.road_width_m)

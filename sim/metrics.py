@@ -6,6 +6,8 @@ Definitions (per scenario and method):
 - `task_duration_s`: mean and std over *finished* runs of the simulated time from start to success;
 - `min_clearance_m`: smallest centre distance minus both radii [m] (negative = overlap), the
   smallest over every run here (each run record keeps its own);
+- `safety_ticks` / `bridge_ticks`: robot bridge ticks on which its safety layer changed the
+  command / all bridge ticks, summed over the runs; `safety_runs`: runs with any such tick;
 - `compute_ms`: per component (`mpcc`, `guidance`, `predictor`, ...) mean, std, p50, p95, max of
   the wall time [ms] of one update, pooled over every update of every run.
 
@@ -54,7 +56,8 @@ class RunRecord:
 
     `duration_s` is the simulated time [s] to success (None on timeout); `min_clearance_m` the
     smallest clearance [m] over the run; `first_collision_s` the time [s] of the first collision
-    (None if none); `collision_steps` how many simulation steps were in collision.
+    (None if none); `collision_steps` how many simulation steps were in collision; `safety_ticks` on how many of
+    its `bridge_ticks` the robot bridge's safety layer changed the command.
     """
 
     seed: int
@@ -66,6 +69,8 @@ class RunRecord:
     collision_steps: int = 0
     compute_ms_mean: dict = field(default_factory=dict)
     error: str = ""
+    safety_ticks: int = 0     # robot bridge ticks on which its safety layer changed the command
+    bridge_ticks: int = 0     # robot bridge ticks in the run
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -97,6 +102,9 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
         "task_duration_s": summary(durations, ("mean", "std"), empty=None),
         "min_clearance_m": float(min(clear)) if clear else None,
         "min_clearance_m_mean": float(np.mean(clear)) if clear else None,
+        "safety_ticks": sum(r.safety_ticks for r in records),
+        "bridge_ticks": sum(r.bridge_ticks for r in records),
+        "safety_runs": sum(1 for r in records if r.safety_ticks),
         "compute_ms": {},
         "compute_ms_quantiles": {},
     }

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.config import ConfigError, bounded, choice, load_layered
+from services.robot_bridge.safety import SafetyConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("config.yaml")
 
@@ -26,7 +27,8 @@ class Ros2DriverConfig:
 
 @dataclass(frozen=True)
 class RobotBridgeConfig:
-    """The bridge: rate, command watchdog, the robot's start, and how it runs missions.
+    """The bridge: rate, command watchdog, the robot's start, how it runs missions, and the
+    safety layer (`safety`, a section of its own).
 
     The robot's limits come from `WorldConfig.robot` (EXPERIMENTS.md), not from here. Where the
     robot goes comes only from missions on mission/goal (services/robot_bridge/mission.py);
@@ -70,6 +72,8 @@ class RobotBridgeConfig:
     # polygon [[x_m, y_m], ...] every mission's path must stay inside (null: no fence)
     geofence_m: list[tuple[float, float]] | None = None
     status_period_s: float = bounded(1.0, 0.05, 60.0)        # mission/status besides every change
+    # the last check before the motors (services/robot_bridge/safety.py)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def allows_emergency(self, status: str) -> bool:
         """Whether a command of this status may use the emergency deceleration: its kind (the

@@ -33,3 +33,24 @@ fault_s: 5                  # abort when commands are missing or of a fault stat
 fault_statuses: [braking:internal-error, braking:bad-state, braking:bad-path]
 geofence_m: null            # polygon [[x_m, y_m], ...] missions must stay inside; null: no fence
 status_period_s: 1.0        # mission/status period, besides every change [s]
+# The safety layer: every command is rolled forward and checked against the pedestrians the
+# bridge knows and the geofence before it is applied (services/robot_bridge/safety.py).
+safety:
+  enabled: true
+  horizon_s: 1.0            # rollout length [s]
+  commit_s: 0.05            # an input surely acts this long before the next check (a tick and
+                            # room for a late one; the bridge adds how late its ticks have come) [s]
+  rollout_dt_s: 0.05        # rollout sample step [s]
+  stop_margin_m: 0.05       # clearance kept beyond both radii [m]
+  speed_factors: [0.8, 0.6, 0.4, 0.2, 0.0]   # scaled speeds tried before braking (fractions)
+  predictions_max_age_s: 0.5      # predictions older than this [s] are stale ...
+  predictions_sigmas: 1.0         # a predicted disc grows by this many std of its position ...
+  predictions_margin_max_m: 0.1   # ... by at most this [m]
+  detections_max_age_s: 0.5       # ... then raw detections younger than this [s]; else none
+  detections_window_s: 1.0  # a detected pedestrian: straight-line fit to its track over this [s]
+  detections_margin_m: 0.1        # extra margin on raw detections (their noise, no Kalman filter) [m]
+  geofence: road            # road: reference path and width; polygon; none
+  geofence_polygon_m: null  # with geofence polygon: vertices [[x_m, y_m], ...]
+  geofence_margin_m: 0.002  # the robot's disc kept this far inside the geofence [m] (the arc
+                            # between two rollout samples bulges up to ~1 mm past their chord)
+  tolerance_m: 0.001        # numerical slack of "no nearer" for what is already too near [m]

@@ -8,16 +8,26 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
    stamp_s + valid_for_s + stamp_tolerance_s >= t (else it is counted as rejected / expired and
    ignored; commands the codec refused never get here and are counted by the runner);
 3. the newest accepted command, received at t_rx, drives the robot while
-   t <= t_rx + min(cmd_timeout_s, valid_for_s) (and its stamp has not expired); its (a, omega) is
-   clipped by the driver (a in [-2, 2] m/s^2, or down to brake_accel_mps2 for a command whose
-   status, or its part before ":" as in the MPCC's "braking:infeasible", is in
-   `braking_statuses`; omega in [-1, 1] rad/s);
+   t <= t_rx + min(cmd_timeout_s, valid_for_s) (and its stamp has not expired): every tick, the
+   safety layer (`safety`, services/robot_bridge/safety.py) first rolls it forward against the
+   pedestrians the bridge knows and the geofence and lets it through unchanged, slower, or
+   brakes; then its (a, omega) is clipped by the driver (a in [-2, 2] m/s^2, or down to
+   brake_accel_mps2 for a command whose status, or its part before ":" as in the MPCC's
+   "braking:infeasible", is in `braking_statuses`; omega in [-1, 1] rad/s);
 4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2), omega = 0 until v = 0, then
-   holds (a = 0, omega = 0). From speed v the robot is at rest within
-   cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one tick period;
-5. robot/state is published with the applied input, the watchdog flag and the rejected count;
-   mission/status at every change and every status_period_s; the active mission's
-   path/reference at its start and every path_period_s.
+   holds (a = 0, omega = 0), unchecked (braking is always allowed). From speed v the robot is
+   at rest within cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one
+   tick period;
+5. robot/state is published with the applied input, the watchdog flag, the rejected count and
+   the safety layer's reason and intervention count; mission/status at every change and every
+   status_period_s; the active mission's path/reference at its start and every path_period_s.
+
+The pedestrians the safety layer checks against: the predictor's predictions (peds/predictions)
+while younger than `safety.predictions_max_age_s` (each disc grown by `predictions_sigmas`
+standard deviations of its predicted position, at most `predictions_margin_max_m`), else the
+raw detections (peds/detections, each track fitted over `detections_window_s`, discs grown by
+`detections_margin_m`) while younger than `safety.detections_max_age_s`, else none (then only
+the geofence and static obstacles count).
 
 Before the first command the robot is held at rest and `watchdog_braking` is true: the bridge,
 not a planner, is in charge. Without an active mission it stays so whatever is commanded (the
@@ -27,17 +37,26 @@ mission's start; a 'stop' mission caps the accepted command's speed to come to r
 from __future__ import annotations
 
 import dataclasses
+import logging
+import math
+import time
+from collections import deque
 
 import numpy as np
 
 from common import keys
-from common.config import WorldConfig
-from common.messages import Mission, MissionStatus, ReferencePath, RobotState, VelocityCommand
+from common.config import ConfigError, WorldConfig
+from common.messages import (Mission, MissionStatus, PedestrianDetections, PedestrianPredictions,
+                             ReferencePath, RobotState, VelocityCommand)
 from common.runtime.node import LATEST, QUEUE, Input, Node, Output, TickContext
+from common.world import DiscObstacle, PolygonObstacle, parse_obstacles
 from services.robot_bridge.config import RobotBridgeConfig, load_config
 from services.robot_bridge.driver import Driver, SimDriver
 from services.robot_bridge.mission import MissionCore
+from services.robot_bridge.safety import DetectionTracker, Geofence, Obstacles, SafetyLayer
 from services.robot_bridge.sim_robot import SimulatedRobot
+
+log = logging.getLogger("gmpcc.robot_bridge")
 
 
 class RobotBridgeNode(Node):
@@ -52,8 +71,27 @@ class RobotBridgeNode(Node):
         self.config = config
         self.world = world
         self.rate_hz = config.rate_hz
+        if config.safety.enabled:    # the pedestrians the safety layer checks against
+            self.inputs = type(self).inputs + (
+                Input("predictions", keys.PEDS_PREDICTIONS, PedestrianPredictions, LATEST),
+                Input("detections", keys.PEDS_DETECTIONS, PedestrianDetections, QUEUE,
+                      queue_size=32))
         self.driver = driver if driver is not None else make_driver(config, world)
         self.mission = MissionCore(config, world)
+        self.safety = (SafetyLayer(config.safety, world.robot, 1.0 / config.rate_hz,
+                                   self._polygon_fence(config))
+                       if config.safety.enabled else None)
+        self.obstacles_invalid = 0       # missions whose obstacles could not be read
+        self.tracker = DetectionTracker(config.safety.detections_window_s)
+        self.safety_reason = ""
+        self.safety_interventions = 0    # ticks on which the layer changed the command
+        self.safety_stops = 0            # ... of which it braked
+        self.safety_source = "none"      # where the pedestrians came from on the last check
+        self.safety_ms: deque = deque(maxlen=500)   # wall time of the recent checks [ms]
+        self.safety_cpu_ms: deque = deque(maxlen=500)   # ... and this thread's CPU time [ms]
+        self.ticks = 0
+        self._last_tick_s: float | None = None
+        self._tick_gaps_s: deque = deque(maxlen=50)   # the last second of tick intervals [s]
         self._seen_cmd: VelocityCommand | None = None   # newest command looked at (identity)
         self._active: VelocityCommand | None = None      # newest accepted command
         self._active_deadline_s = -np.inf
@@ -71,6 +109,83 @@ class RobotBridgeNode(Node):
         """The path of the current (or last) mission, None before the first."""
         return self.mission.reference
 
+    @staticmethod
+    def _polygon_fence(config: RobotBridgeConfig) -> Geofence | None:
+        sc = config.safety
+        if sc.geofence == "polygon":
+            return Geofence.polygon(sc.geofence_polygon_m, sc.geofence_margin_m)
+        return None
+
+    def _mission_started(self, requests: list[Mission]) -> None:
+        """The safety layer follows the new mission: the road geofence its path and road width,
+        the static obstacles those it brings (`obstacles`, when Mission has them)."""
+        if self.safety is None:
+            return
+        ref = self.mission.reference
+        if self.config.safety.geofence == "road":
+            self.safety.geofence = Geofence.road(ref.waypoints_m, ref.road_width_m,
+                                                 self.config.safety.geofence_margin_m)
+        req = next((r for r in reversed(requests) if r.id == self.mission.id), None)
+        self.set_obstacles(getattr(req, "obstacles", ()) or ())
+
+    def set_obstacles(self, obstacles) -> None:
+        """The static obstacles the safety layer keeps the robot off (common/world.py's
+        DiscObstacle / PolygonObstacle, or their wire form), replacing the previous ones."""
+        if self.safety is None:
+            return
+        items = tuple(obstacles or ())
+        if not all(isinstance(o, (DiscObstacle, PolygonObstacle)) for o in items):
+            try:
+                items = parse_obstacles(list(items), "mission.obstacles")
+            except ConfigError as e:
+                self.obstacles_invalid += 1
+                if self.obstacles_invalid == 1:
+                    log.warning("robot_bridge: obstacles left out: %s", e)
+                items = ()
+        self.safety.set_obstacles(items)
+
+    def _pedestrians(self, ctx: TickContext, now_s: float) -> Obstacles | None:
+        """The pedestrians to check against now (module docstring), and say where from."""
+        sc = self.config.safety
+        for det in ctx.drain("detections"):
+            self.tracker.add(float(det.stamp_s), det.ids, det.positions_m)
+        pred = ctx.latest("predictions")
+        if pred is not None and now_s - pred.stamp_s <= sc.predictions_max_age_s:
+            self.safety_source = "predictions"
+            radius = (pred.radius_m if math.isfinite(pred.radius_m)
+                      else self.world.pedestrian_radius_m)
+            now = np.array([now_s])
+            margin = np.minimum(sc.predictions_sigmas * pred.position_std_at(now)[:, 0],
+                                sc.predictions_margin_max_m)
+            return Obstacles(now_s, pred.positions_at(now)[:, 0, :], pred.velocities_mps,
+                             float(radius) + margin)
+        seen_s = self.tracker.stamp_s
+        if seen_s is not None and now_s - seen_s <= sc.detections_max_age_s:
+            self.safety_source = "detections"
+            return self.tracker.obstacles(self.world.pedestrian_radius_m + sc.detections_margin_m)
+        self.safety_source = "none"
+        return None
+
+    def _checked(self, ctx: TickContext, accel_mps2: float, omega_radps: float, v_mps: float,
+                 emergency: bool) -> tuple[float, float, float, bool]:
+        """The input the safety layer lets the driver apply for this command this tick."""
+        if self.safety is None:
+            return accel_mps2, omega_radps, v_mps, emergency
+        t0, cpu0 = time.perf_counter(), time.thread_time()
+        now_s = ctx.now_s
+        s = self.driver.read(now_s)
+        d = self.safety.check(s.x_m, s.y_m, s.heading_rad, s.v_mps, accel_mps2, omega_radps,
+                              v_mps, emergency=emergency,
+                              obstacles=self._pedestrians(ctx, now_s), now_s=now_s,
+                              late_s=max(self._tick_gaps_s, default=0.0) - 1.0 / self.rate_hz)
+        self.safety_reason = d.reason
+        if d.intervened:
+            self.safety_interventions += 1
+            self.safety_stops += d.reason.startswith("safety:stop")
+        self.safety_ms.append((time.perf_counter() - t0) * 1e3)
+        self.safety_cpu_ms.append((time.thread_time() - cpu0) * 1e3)
+        return d.accel_mps2, d.omega_radps, d.v_mps, d.emergency
+
     @property
     def cmd_rejected(self) -> int:
         return self.cmd_invalid + self.cmd_expired + self.cmd_rejected_codec
@@ -83,6 +198,10 @@ class RobotBridgeNode(Node):
     def tick(self, ctx: TickContext) -> None:
         now_s = ctx.now_s
         cfg = self.config
+        self.ticks += 1
+        if self._last_tick_s is not None:   # a late tick lets an input act longer: the layer
+            self._tick_gaps_s.append(now_s - self._last_tick_s)   # allows for that
+        self._last_tick_s = now_s
         self.driver.update(now_s)
 
         # the runner counts payloads its decoder refused
@@ -90,9 +209,13 @@ class RobotBridgeNode(Node):
 
         # missions first: a mission accepted now gates the commands of this tick
         measured = self.driver.read(now_s)
-        for name, msg in self.mission.tick(ctx.drain("mission"), measured, now_s,
+        requests = ctx.drain("mission")
+        accepted = self.mission.counts["accepted"]
+        for name, msg in self.mission.tick(requests, measured, now_s,
                                            None if self.braking else self._active):
             ctx.publish(name, msg)
+        if self.mission.counts["accepted"] != accepted:   # a mission started now
+            self._mission_started(requests)
 
         cmd = ctx.latest("cmd")
         if cmd is not None and cmd is not self._seen_cmd:
@@ -113,13 +236,17 @@ class RobotBridgeNode(Node):
 
         active = (self._active if now_s <= self._active_deadline_s and self.mission.active
                   else None)
+        self.safety_reason = ""
         if active is not None:
             self.braking = False
             accel_mps2, v_mps = self.mission.limit(active.accel_mps2, active.v_mps, measured)
-            self.driver.send(accel_mps2, active.omega_radps, v_mps,
-                             emergency=cfg.allows_emergency(active.status)
-                             or accel_mps2 < active.accel_mps2)
+            emergency = cfg.allows_emergency(active.status) or accel_mps2 < active.accel_mps2
+            a, w, v, emergency = self._checked(ctx, accel_mps2, active.omega_radps, v_mps,
+                                               emergency)
+            self.driver.send(a, w, v, emergency=emergency)
         else:
+            if self.safety is not None:   # keep the pedestrians' tracks up to date
+                self._pedestrians(ctx, now_s)
             if not self.braking and self.mission.active:   # not the end of a mission
                 self.watchdog_activations += 1
             self.braking = True
@@ -130,8 +257,9 @@ class RobotBridgeNode(Node):
                 self.driver.send(0.0, 0.0, 0.0)   # at rest: hold, do not push into the v bound
 
         state = self.driver.read(now_s)
-        ctx.publish("state", dataclasses.replace(state, watchdog_braking=self.braking,
-                                                 cmd_rejected=self.cmd_rejected))
+        ctx.publish("state", dataclasses.replace(
+            state, watchdog_braking=self.braking, cmd_rejected=self.cmd_rejected,
+            safety_reason=self.safety_reason, safety_interventions=self.safety_interventions))
 
     def diagnostics_extra(self) -> dict:
         return {"cmd_received": self.cmd_received, "cmd_rejected": self.cmd_rejected,
@@ -139,7 +267,17 @@ class RobotBridgeNode(Node):
                 "cmd_expired": self.cmd_expired, "watchdog_braking": self.braking,
                 "watchdog_activations": self.watchdog_activations, "cmd_held": self.cmd_held,
                 "v_mps": round(float(self.driver.v_mps), 4), **self.mission.diagnostics(),
-                **self.driver.diagnostics()}
+                **self.safety_diagnostics(), **self.driver.diagnostics()}
+
+    def safety_diagnostics(self) -> dict:
+        """The safety layer's figures: on, last reason, ticks intervened / braked, where the
+        pedestrians came from, wall time [ms] p50 / max of its last 500 checks (10 s)."""
+        ms = np.asarray(self.safety_ms, dtype=float)
+        return {"safety_enabled": self.safety is not None, "safety_reason": self.safety_reason,
+                "safety_interventions": self.safety_interventions,
+                "safety_stops": self.safety_stops, "safety_source": self.safety_source,
+                "safety_ms_p50": round(float(np.median(ms)), 4) if ms.size else 0.0,
+                "safety_ms_max": round(float(ms.max()), 4) if ms.size else 0.0}
 
     def close(self) -> None:
         self.driver.close()

@@ -293,6 +293,7 @@ def test_node_is_a_plain_node():
     node = build_node()
     assert isinstance(node, RobotBridgeNode)
     assert node.name == "robot_bridge" and node.rate_hz == 50.0
-    assert {i.key for i in node.inputs} == {keys.ROBOT_CMD, keys.MISSION_GOAL}
+    assert {i.key for i in node.inputs} == {keys.ROBOT_CMD, keys.MISSION_GOAL,
+                                            keys.PEDS_PREDICTIONS, keys.PEDS_DETECTIONS}
     assert {o.key for o in node.outputs} == {keys.ROBOT_STATE, keys.PATH_REFERENCE,
                                              keys.MISSION_STATUS}

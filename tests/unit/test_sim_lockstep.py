@@ -28,7 +28,10 @@ def test_no_collision_at_clearance_0_075():
 
 def test_collision_when_centres_closer_than_radii():
     # 0.6 m lateral offset < 0.625: overlap from x = 10 - sqrt(0.625^2 - 0.6^2) = 9.825 m
-    result, _ = run_once(_standing(10.0, 0.6), "straight", 0, options=SimOptions(oracle_predictions=True))
+    # (the robot bridge's safety layer, which would stop the robot short of it, is off: this
+    # is about how the simulation judges a collision)
+    result, _ = run_once(_standing(10.0, 0.6), "straight", 0, options=SimOptions(oracle_predictions=True),
+                         overrides={"robot_bridge": {"safety": {"enabled": False}}})
     rec = result.record
     assert rec.collided and rec.collision_steps > 0
     assert rec.min_clearance_m == pytest.approx(-0.025, abs=1e-3)
