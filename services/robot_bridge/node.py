@@ -86,6 +86,7 @@ class RobotBridgeNode(Node):
         self.safety_reason = ""
         self.safety_interventions = 0    # ticks on which the layer changed the command
         self.safety_stops = 0            # ... of which it braked
+        self.safety_yields = 0           # ticks it let the command through as it kept clearer
         self.safety_source = "none"      # where the pedestrians came from on the last check
         self.safety_ms: deque = deque(maxlen=500)   # wall time of the recent checks [ms]
         self.safety_cpu_ms: deque = deque(maxlen=500)   # ... and this thread's CPU time [ms]
@@ -182,6 +183,8 @@ class RobotBridgeNode(Node):
         if d.intervened:
             self.safety_interventions += 1
             self.safety_stops += d.reason.startswith("safety:stop")
+        elif d.unclear:
+            self.safety_yields += 1
         self.safety_ms.append((time.perf_counter() - t0) * 1e3)
         self.safety_cpu_ms.append((time.thread_time() - cpu0) * 1e3)
         return d.accel_mps2, d.omega_radps, d.v_mps, d.emergency
@@ -270,12 +273,14 @@ class RobotBridgeNode(Node):
                 **self.safety_diagnostics(), **self.driver.diagnostics()}
 
     def safety_diagnostics(self) -> dict:
-        """The safety layer's figures: on, last reason, ticks intervened / braked, where the
+        """The safety layer's figures: on, last reason, ticks intervened / braked / on which it
+        let the command through because it kept clearer than any intervention, where the
         pedestrians came from, wall time [ms] p50 / max of its last 500 checks (10 s)."""
         ms = np.asarray(self.safety_ms, dtype=float)
         return {"safety_enabled": self.safety is not None, "safety_reason": self.safety_reason,
                 "safety_interventions": self.safety_interventions,
-                "safety_stops": self.safety_stops, "safety_source": self.safety_source,
+                "safety_stops": self.safety_stops, "safety_yields": self.safety_yields,
+                "safety_source": self.safety_source,
                 "safety_ms_p50": round(float(np.median(ms)), 4) if ms.size else 0.0,
                 "safety_ms_max": round(float(ms.max()), 4) if ms.size else 0.0}
 

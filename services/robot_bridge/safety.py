@@ -36,6 +36,14 @@ discs and convex polygons); it returns a `Decision`: the input to apply and why.
    slower version) is applied if its worst violation is smaller than braking's by
    `stop_margin_m`, else the brake that keeps clearest.
 
+6. A last line of safety must not make things worse: when the input steps 3-5 chose leaves a
+   pedestrian within `stop_margin_m` over the horizon (the pedestrians moving, counted even
+   where they walk up to a robot at rest) and the command held keeps clearer of them, the
+   command is applied unchanged (reason "", `unclear`): braking to rest in the path of a
+   pedestrian who does not react is no safer than the planner's way past. So braking for the
+   geofence or a static obstacle is chosen over the command only when it is no worse for the
+   pedestrians, or keeps them beyond the margin.
+
 <what> is what the command's held rollout ran into first: `pedestrian`, `obstacle` (a static
 obstacle) or `geofence`. A non-finite or absurd state or command (the codec
 refuses non-finite numbers on the wire, so only a buggy caller) gives "safety:stop:invalid".
@@ -190,9 +198,9 @@ class Decision:
     """The input to apply: acceleration [m/s^2], yaw rate [rad/s], the speed it leads to [m/s]
     (velocity-controlled drives), whether the emergency deceleration is allowed; `reason` is ""
     when the command passed unchanged, else "safety:slow:<what>" / "safety:stop:<what>";
-    `clearance_m` the smallest obstacle clearance (centre distance minus both radii, the margin
-    not counted) [m] over the applied input's rollout (inf with no obstacle); `unclear`: no
-    input was clear and this one kept clearest (module docstring, step 5)."""
+    `clearance_m` the smallest pedestrian clearance (centre distance minus both radii, the
+    margin not counted) [m] over the applied input's rollout (inf with no pedestrian);
+    `unclear`: no input was clear and this one kept clearest (module docstring, steps 5-6)."""
 
     accel_mps2: float
     omega_radps: float
@@ -263,7 +271,22 @@ class SafetyLayer:
                               ways_out=False)
         if held["excess"][0] >= 0.0:
             return Decision(a, w, v_cmd, emergency, "", float(held["clearance"][0]))
-        what = held["what"][0]
+        d = self._intervene(state, v0, a, w, v_cmd, emergency, obs, commit, held["what"][0])
+        # a last line of safety must not make things worse: an intervention that leaves a
+        # pedestrian (walking, counted even up to a robot at rest) within the margin gives way
+        # to the command when the command keeps clearer of the pedestrians over the horizon
+        held_clear = float(held["clearance"][0])
+        if (d.intervened and d.clearance_m < cfg.stop_margin_m
+                and held_clear > d.clearance_m + cfg.tolerance_m):
+            return Decision(a, w, v_cmd, emergency, "", held_clear, True)
+        return d
+
+    def _intervene(self, state, v0: float, a: float, w: float, v_cmd: float, emergency: bool,
+                   obs: Obstacles, commit: float, what: str) -> Decision:
+        """Steps 3-5 of the module docstring for a command (a, w, v_cmd) whose held rollout is
+        not clear (`what` it ran into)."""
+        r, cfg = self.robot, self.config
+        one = lambda x: np.array([x], float)
         # ... or for commit_s, with a way out after it
         nominal = self._evaluate(state, v0, one(a), one(w), one(v_cmd), obs, commit)
         if nominal["excess"][0] >= 0.0:
@@ -431,7 +454,6 @@ class SafetyLayer:
             clearance = gap.min(axis=(1, 2))
         if self.obstacles:   # static: like the geofence, the disc kept stop_margin_m off each
             d = clearance_m(self.obstacles, xy.reshape(-1, 2), r.radius_m).reshape(xy.shape[:2])
-            clearance = np.minimum(clearance, d.min(axis=1))
             s_slack = d - cfg.stop_margin_m
             s_excess = s_slack.min(axis=1) - self._allowed(s_slack[:, 0])
             what = np.where(s_excess < excess, OBSTACLE, what)

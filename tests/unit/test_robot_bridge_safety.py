@@ -204,6 +204,54 @@ def test_a_robot_partly_off_the_road_may_come_back_and_brake():
     assert check(sl, back, (-3.0, 0.0, 0.0), emergency=True).reason == ""
 
 
+# the layer's state, command and pedestrians (predictions, discs grown by their uncertainty) on a
+# tick of random-16, seed 18, with Guidance-MPCC: the robot at speed near the road's left edge,
+# heading out, the planner turning back; a pedestrian walks towards the edge ahead of it
+CROWD_STATE = (8.091, 2.169, 0.447, 2.559)
+CROWD_CMD = (0.943, -0.375, 2.726)
+CROWD_PEDS = Obstacles(4.6, np.array([
+    [7.613, -1.504], [8.562, 0.253], [12.102, 0.706], [7.336, -0.155], [10.079, 1.731],
+    [7.12, -0.248], [5.717, -0.069], [11.601, 0.188], [3.973, 0.182], [10.578, 0.989]]),
+    np.array([[-0.341, -0.624], [-0.418, 0.502], [-0.684, -0.052], [0.667, -0.101],
+              [-0.61, 0.322], [-0.402, -0.548], [0.303, 0.575], [-0.664, -0.248],
+              [0.265, 0.707], [-0.635, 0.145]]), np.full(10, 0.327))
+
+
+def _pedestrian_clearance_m(sl, state, accel_mps2, omega_radps, v_mps, peds, now_s):
+    """Smallest centre distance minus both radii [m] over the horizon of an input held from
+    state, the pedestrians moving (a robot at rest counts too)."""
+    x, y, psi, v0 = state
+    one = lambda z: np.array([z], float)
+    xy, _ = sl.rollout(np.array([x, y, psi, v0, now_s]), v0, one(accel_mps2), one(omega_radps),
+                       one(v_mps), one(np.inf), one(0.0), one(0.0))
+    at = peds.positions_m[:, None, :] + peds.velocities_mps[:, None, :] * (
+        now_s - peds.stamp_s + sl.times_s)[None, :, None]
+    gap = np.linalg.norm(xy[0][None] - at, axis=2) - ROBOT.radius_m - peds.radii_m[:, None]
+    return float(gap.min())
+
+
+def test_no_braking_into_a_pedestrians_path_when_the_command_keeps_clearer():
+    sl = layer()
+    now_s = CROWD_PEDS.stamp_s
+    d = check(sl, CROWD_STATE, CROWD_CMD, CROWD_PEDS, now_s=now_s)
+    # the command held leaves the road; slowing down (to 0.8 of its speed, the yaw rate kept)
+    # would keep the robot on it, but nearer the pedestrian walking towards the edge, about
+    # the margin away
+    slower = _pedestrian_clearance_m(sl, CROWD_STATE, ROBOT.accel_min_mps2, CROWD_CMD[1],
+                                     0.8 * CROWD_CMD[2], CROWD_PEDS, now_s)
+    assert slower < 0.06
+    held = _pedestrian_clearance_m(sl, CROWD_STATE, *CROWD_CMD, CROWD_PEDS, now_s)
+    assert held > slower + 0.05
+    # so the layer lets the planner's command through, as it is
+    assert d.reason == "" and d.unclear
+    assert (d.accel_mps2, d.omega_radps, d.v_mps) == pytest.approx(CROWD_CMD)
+    assert d.clearance_m == pytest.approx(held, abs=0.005)   # (between samples too)
+    # ... but not towards a pedestrian: the same command with the pedestrian standing in the
+    # robot's way is braked
+    ahead = Obstacles(now_s, np.array([[9.6, 2.4]]), np.zeros((1, 2)), np.array([0.327]))
+    assert check(sl, CROWD_STATE, CROWD_CMD, ahead, now_s=now_s).reason.startswith("safety:stop")
+
+
 def test_polygon_geofence_and_static_obstacles():
     square = [[-1.0, -1.0], [10.0, -1.0], [10.0, 1.0], [-1.0, 1.0]]
     sl = SafetyLayer(SafetyConfig(geofence="polygon", geofence_polygon_m=square),
