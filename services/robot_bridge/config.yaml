@@ -53,4 +53,5 @@ safety:
   geofence_polygon_m: null  # with geofence polygon: vertices [[x_m, y_m], ...]
   geofence_margin_m: 0.002  # the robot's disc kept this far inside the geofence [m] (the arc
                             # between two rollout samples bulges up to ~1 mm past their chord)
+  walking_speed_mps: 0.2     # a pedestrian predicted slower stands (when the layer weighs braking against the command)
   tolerance_m: 0.001        # numerical slack of "no nearer" for what is already too near [m]

@@ -36,13 +36,13 @@ discs and convex polygons); it returns a `Decision`: the input to apply and why.
    slower version) is applied if its worst violation is smaller than braking's by
    `stop_margin_m`, else the brake that keeps clearest.
 
-6. A last line of safety must not make things worse: when the input steps 3-5 chose leaves a
-   pedestrian within `stop_margin_m` over the horizon (the pedestrians moving, counted even
-   where they walk up to a robot at rest) and the command held keeps clearer of them, the
-   command is applied unchanged (reason "", `unclear`): braking to rest in the path of a
-   pedestrian who does not react is no safer than the planner's way past. So braking for the
-   geofence or a static obstacle is chosen over the command only when it is no worse for the
-   pedestrians, or keeps them beyond the margin.
+6. A last line of safety must not make things worse: when the input steps 3-5 chose, held,
+   leaves a walking pedestrian within `stop_margin_m` over the horizon (the pedestrians moving,
+   counted even where they walk up to a robot at rest; one slower than `walking_speed_mps` is
+   taken as standing) and the command held keeps clearer of them, the command is applied
+   unchanged (reason "", `unclear`): braking to rest in the path of a pedestrian who does not
+   react is no safer than the planner's way past. So braking or slowing is chosen over the
+   command only when it is no worse for the pedestrians, or keeps them beyond the margin.
 
 <what> is what the command's held rollout ran into first: `pedestrian`, `obstacle` (a static
 obstacle) or `geofence`. A non-finite or absurd state or command (the codec
@@ -100,6 +100,8 @@ class SafetyConfig:
     geofence: str = choice("road", ("road", "polygon", "none"))
     geofence_polygon_m: list[tuple[float, float]] | None = None   # vertices [[x_m, y_m], ...]
     geofence_margin_m: float = bounded(0.002, 0.0, 5.0)   # disc kept this far inside [m]
+    # step 6: a pedestrian predicted slower than this is taken as standing [m/s]
+    walking_speed_mps: float = bounded(0.2, 0.0, 5.0)
     # numerical slack [m] of "no nearer" for something already within the margin
     tolerance_m: float = bounded(1e-3, 0.0, 0.1)
 
@@ -272,14 +274,33 @@ class SafetyLayer:
         if held["excess"][0] >= 0.0:
             return Decision(a, w, v_cmd, emergency, "", float(held["clearance"][0]))
         d = self._intervene(state, v0, a, w, v_cmd, emergency, obs, commit, held["what"][0])
+        if not d.intervened or not obs.count:
+            return d
         # a last line of safety must not make things worse: an intervention that leaves a
-        # pedestrian (walking, counted even up to a robot at rest) within the margin gives way
-        # to the command when the command keeps clearer of the pedestrians over the horizon
-        held_clear = float(held["clearance"][0])
-        if (d.intervened and d.clearance_m < cfg.stop_margin_m
-                and held_clear > d.clearance_m + cfg.tolerance_m):
-            return Decision(a, w, v_cmd, emergency, "", held_clear, True)
+        # walking pedestrian within the margin (counted even where one walks up to a robot at
+        # rest) gives way to the command when the command keeps clearer of them (step 6)
+        mine, theirs = self._walking_clearance_m(
+            state, v0, np.array([d.accel_mps2, a]), np.array([d.omega_radps, w]),
+            np.array([d.v_mps, v_cmd]), obs)
+        if mine < cfg.stop_margin_m and theirs > mine + cfg.tolerance_m:
+            return Decision(a, w, v_cmd, emergency, "", float(held["clearance"][0]), True)
         return d
+
+    def _walking_clearance_m(self, state, v0: float, accel, omega, v_target, obs: Obstacles
+                             ) -> np.ndarray:
+        """Per input (k,) held over the horizon: the smallest clearance [m] (centre distance
+        minus both radii) to the pedestrians, moving, a robot at rest counted too; a pedestrian
+        slower than `walking_speed_mps` is taken as standing (a standing one's estimated
+        velocity is noise, and must not make holding still look worse than it is)."""
+        k = accel.size
+        xy, _ = self.rollout(state, v0, accel, omega, v_target, np.full(k, np.inf),
+                             np.zeros(k), np.zeros(k))
+        vel = obs.velocities_mps * (np.linalg.norm(obs.velocities_mps, axis=1)
+                                    >= self.config.walking_speed_mps)[:, None]
+        peds = obs.positions_m[:, None, :] + vel[:, None, :] * (
+            (state[4] - obs.stamp_s) + self.times_s)[None, :, None]
+        gap = self._gaps(xy, peds) - (self.robot.radius_m + obs.radii_m)[None, :, None]
+        return gap.min(axis=(1, 2))
 
     def _intervene(self, state, v0: float, a: float, w: float, v_cmd: float, emergency: bool,
                    obs: Obstacles, commit: float, what: str) -> Decision:
@@ -425,6 +446,7 @@ class SafetyLayer:
         best = excess.argmax(axis=0)
         pick = lambda key: judged[key].reshape(m, c)[best, np.arange(c)]
         return {"excess": pick("excess"), "clearance": pick("clearance"),
+                "ped_excess": pick("ped_excess"),
                 "what": judged["what"].reshape(m, c)[0]}    # what the input held ran into
 
     def _judge(self, state, xy: np.ndarray, v: np.ndarray, obs: Obstacles) -> dict:
@@ -452,6 +474,7 @@ class SafetyLayer:
             excess = per[np.arange(c), worst]
             what = np.full(c, PEDESTRIAN, dtype=object)
             clearance = gap.min(axis=(1, 2))
+        ped_excess = excess.copy()
         if self.obstacles:   # static: like the geofence, the disc kept stop_margin_m off each
             d = clearance_m(self.obstacles, xy.reshape(-1, 2), r.radius_m).reshape(xy.shape[:2])
             s_slack = d - cfg.stop_margin_m
@@ -465,7 +488,7 @@ class SafetyLayer:
             fence_first = g_excess < excess
             what = np.where(fence_first, GEOFENCE, what)
             excess = np.minimum(excess, g_excess)
-        return {"excess": excess, "what": what, "clearance": clearance}
+        return {"excess": excess, "what": what, "clearance": clearance, "ped_excess": ped_excess}
 
     @staticmethod
     def _gaps(xy: np.ndarray, peds: np.ndarray) -> np.ndarray:
