@@ -119,7 +119,8 @@ class RobotBridgeNode(Node):
 
     def _mission_started(self, requests: list[Mission]) -> None:
         """The safety layer follows the new mission: the road geofence its path and road width,
-        the static obstacles those it brings (`obstacles`, when Mission has them)."""
+        the static obstacles those it brings (`obstacles`, once Mission has them; else those
+        given by `set_obstacles` stay)."""
         if self.safety is None:
             return
         ref = self.mission.reference
@@ -127,7 +128,8 @@ class RobotBridgeNode(Node):
             self.safety.geofence = Geofence.road(ref.waypoints_m, ref.road_width_m,
                                                  self.config.safety.geofence_margin_m)
         req = next((r for r in reversed(requests) if r.id == self.mission.id), None)
-        self.set_obstacles(getattr(req, "obstacles", ()) or ())
+        if hasattr(req, "obstacles"):   # a Mission that carries them replaces the ones set
+            self.set_obstacles(req.obstacles)
 
     def set_obstacles(self, obstacles) -> None:
         """The static obstacles the safety layer keeps the robot off (common/world.py's

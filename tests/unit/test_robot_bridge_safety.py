@@ -350,6 +350,31 @@ def test_bridge_without_pedestrian_news_keeps_the_geofence():
     assert rig.node.safety_source == "none" and s.safety_interventions > 0
 
 
+def test_bridge_geofence_is_the_active_missions_road():
+    # a 2 m wide road: the disc stays within 1 m of the mission's path, not the world's 3 m
+    narrow = Mission(stamp_s=0.0, id="narrow", kind="path", waypoints_m=ROAD, road_width_m=2.0,
+                     end="pass")
+    rig = Rig(mission=narrow)
+    ys = [rig.step(dict(FULL_SPEED, omega_radps=1.0)).y_m for _ in range(4 * 50)]
+    assert max(abs(y) for y in ys) + ROBOT.radius_m < 1.0
+    assert max(ys) + ROBOT.radius_m > 0.9              # it did drive up to that edge
+    assert rig.states[-1].safety_interventions > 0
+
+
+@pytest.mark.parametrize("wire", [False, True])
+def test_bridge_keeps_off_the_static_obstacles_it_is_given(wire):
+    rig = Rig()
+    disc = DiscObstacle(np.array([6.0, 0.0]), 0.5)
+    rig.node.set_obstacles([disc.to_wire()] if wire else (disc,))
+    for _ in range(5 * 50):
+        s = rig.step(FULL_SPEED)
+        assert math.hypot(s.x_m - 6.0, s.y_m) - 0.5 - ROBOT.radius_m > 0.0
+    assert s.v_mps == 0.0
+    assert any(st.safety_reason.endswith(":obstacle") for st in rig.states)
+    rig.node.set_obstacles([{"disc": [1.0, 2.0]}])     # malformed: left out, counted
+    assert rig.node.obstacles_invalid == 1 and rig.node.safety.obstacles == ()
+
+
 def test_bridge_zero_interventions_on_an_empty_road_and_unchanged_inputs():
     rig = Rig()
     for k in range(5 * 50):
