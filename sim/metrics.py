@@ -14,6 +14,8 @@ Definitions (per scenario and method):
   [rad/m] (a run's total |change of heading| over its path length);
 - `min_clearance_m`: smallest centre distance minus both radii [m] (negative = overlap), the
   smallest over every run here (each run record keeps its own);
+- `safety_ticks` / `bridge_ticks`: robot bridge ticks on which its safety layer changed the
+  command / all bridge ticks, summed over the runs; `safety_runs`: runs with any such tick;
 - `compute_ms`: per component (`mpcc`, `guidance`, `predictor`, ...) mean, std, p50, p95, max of
   the wall time [ms] of one update, pooled over every update of every run.
 
@@ -67,7 +69,9 @@ class RunRecord:
     smallest clearance [m] over the run; `first_collision_s` the time [s] of the first collision
     (None if none); `collision_steps` how many simulation steps were in collision;
     `obstacle_collision` whether the robot's disc overlapped a static obstacle at any step, and
-    `min_obstacle_clearance_m` its smallest gap [m] to one (inf / JSON null without obstacles).
+    `min_obstacle_clearance_m` its smallest gap [m] to one (inf / JSON null without obstacles);
+    `safety_ticks` on how many of its `bridge_ticks` the robot bridge's safety layer changed the
+    command.
     """
 
     seed: int
@@ -95,6 +99,8 @@ class RunRecord:
     def path_irregularity_rad(self) -> float | None:
         """Absolute heading change per metre travelled [rad/m] (None without travel)."""
         return self.heading_change_rad / self.path_length_m if self.path_length_m > 1e-9 else None
+    safety_ticks: int = 0     # robot bridge ticks on which its safety layer changed the command
+    bridge_ticks: int = 0     # robot bridge ticks in the run
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -144,6 +150,9 @@ def aggregate(records: list[RunRecord], compute_samples_ms: dict[str, list]) -> 
         "path_irregularity_rad": float(np.mean(irregular)) if irregular else None,
         "min_clearance_m": float(min(clear)) if clear else None,
         "min_clearance_m_mean": float(np.mean(clear)) if clear else None,
+        "safety_ticks": sum(r.safety_ticks for r in records),
+        "bridge_ticks": sum(r.bridge_ticks for r in records),
+        "safety_runs": sum(1 for r in records if r.safety_ticks),
         "compute_ms": {},
         "compute_ms_quantiles": {},
     }

@@ -28,7 +28,10 @@ def test_no_collision_at_clearance_0_075():
 
 def test_collision_when_centres_closer_than_radii():
     # 0.6 m lateral offset < 0.625: overlap from x = 10 - sqrt(0.625^2 - 0.6^2) = 9.825 m
-    result, _ = run_once(_standing(10.0, 0.6), "straight", 0, options=SimOptions(oracle_predictions=True))
+    # (the robot bridge's safety layer, which would stop the robot short of it, is off: this
+    # is about how the simulation judges a collision)
+    result, _ = run_once(_standing(10.0, 0.6), "straight", 0, options=SimOptions(oracle_predictions=True),
+                         overrides={"robot_bridge": {"safety": {"enabled": False}}})
     rec = result.record
     assert rec.collided and rec.collision_steps > 0
     assert rec.min_clearance_m == pytest.approx(-0.025, abs=1e-3)
@@ -96,8 +99,11 @@ def test_planners_reused_with_reset():
     ({"polygon": [[9.0, 0.4], [11.0, 0.4], [11.0, 1.0], [9.0, 1.0]]}, 0.075),  # 7.5 cm beside it
 ])
 def test_a_static_obstacle_collision_is_the_robots_disc_overlapping_it(obstacle, gap_m):
+    # the judge's test: the bridge's safety layer, which would stop `straight` short of the
+    # disc, is off
     sc = scenario_from_dict({"name": "one-obstacle", "obstacles": [obstacle]})
-    result, _ = run_once(sc, "straight", 0, options=SimOptions(oracle_predictions=True))
+    result, _ = run_once(sc, "straight", 0, options=SimOptions(oracle_predictions=True),
+                         overrides={"robot_bridge": {"safety": {"enabled": False}}})
     rec = result.record
     assert np.allclose(result.robot_states[:, 1], 0.0)
     assert rec.min_obstacle_clearance_m == pytest.approx(gap_m, abs=1e-4)   # states 0.05 s apart
@@ -129,11 +135,12 @@ def _pedestrian_in_the_way(robot_seen: bool):
 def test_social_force_pedestrians_react_to_the_simulated_robot():
     # `straight` drives down y = 0 at 2 m/s blind to pedestrians: a pedestrian who sees the
     # robot steps aside (at most grazing it), one who does not walks into it (the robot's state
-    # reaches the model each step)
+    # reaches the model each step); the bridge's safety layer, which would stop the robot, is off
+    off = {"robot_bridge": {"safety": {"enabled": False}}}
     seen, _ = run_once(_pedestrian_in_the_way(True), "straight", 0,
-                       options=SimOptions(oracle_predictions=True), stop_at_s=8.0)
+                       options=SimOptions(oracle_predictions=True), stop_at_s=8.0, overrides=off)
     blind, _ = run_once(_pedestrian_in_the_way(False), "straight", 0,
-                        options=SimOptions(oracle_predictions=True), stop_at_s=8.0)
+                        options=SimOptions(oracle_predictions=True), stop_at_s=8.0, overrides=off)
     assert blind.record.collided and np.allclose(blind.ped_positions_m[:, 0, 1], 0.1, atol=1e-3)
     assert blind.record.min_clearance_m < -0.4
     assert seen.record.min_clearance_m > -0.1
