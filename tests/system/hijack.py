@@ -6,7 +6,8 @@ acceleration and turn rate is a sample the rogue held the robot in).
     python -m tests.system.hijack [--rogue-certs DIR --rogue-identity guidance] \
         [--certs DIR] [-e ENDPOINT ...] [--duration 3.2]
 
-The rogue's command is a hard left turn under full acceleration, off the road within seconds;
+The rogue's command is a hard left turn under full acceleration, to the road's edge within seconds
+(where the bridge's safety layer slows it, so later samples carry the layer's input, not the rogue's);
 its values are inside the robot's limits, so the bridge applies them unclipped and a match is
 exact. `--certs` is the observer's (a secure deployment); `--rogue-certs` the rogue's: none (a
 plain TCP session), the deployment's with a wrong identity, or another CA's. Prints one JSON

@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from common import keys
+from common.config import WorldConfig
 from common.certs import make_certs
 from common.messages import PedestrianPredictions
 from common.placement import DEPLOY_DIR, load_placement
@@ -102,13 +103,17 @@ def test_the_hijack_moves_the_secure_launch_in_no_sample(procs, tmp_path):
 
 
 def test_the_hijack_holds_the_plain_launch(procs, tmp_path):
-    """The baseline of issue 11: without TLS and the rules anyone on the network drives."""
+    """The baseline of issue 11: without TLS and the rules anyone on the network drives: the
+    rogue's command holds the robot and turns it off the MPCC's line, until the bridge's safety
+    layer (issue 12) slows it at the road's edge, which it keeps the robot inside."""
     run = Launched(procs, fresh_copy(DEPLOY_DIR / "local.yaml", tmp_path, unique_ns("hj")), None)
     observer = run.options(None)
     _driving_among_pedestrians(run, observer)
     r = attack(observer, observer, run.placement.namespace, duration_s=ATTACK_S)
     print(f"\nhijack against deploy/local.yaml: {r}")
-    assert r["hijacked"] >= 0.5 * r["samples"], r
+    assert r["hijacked"] >= 0.2 * r["samples"], r
+    assert r["lateral_max_m"] >= 2.0, r                  # driven off the MPCC's line ...
+    assert r["lateral_max_m"] + WorldConfig().robot.radius_m <= 0.5 * WorldConfig().road_width_m, r
 
 
 def test_demo_secure_headon2(tmp_path):
