@@ -77,11 +77,10 @@ def parse_obstacle(raw: Any, field: str = "obstacles[0]") -> Obstacle:
     pts = raw["polygon"]
     if not isinstance(pts, (list, tuple)) or len(pts) < 3:
         raise ConfigError(f"{field}.polygon", "needs at least three [x, y] vertices")
-    verts = np.array([_numbers(p, f"{field}.polygon[{i}]") for i, p in enumerate(pts)], dtype=object)
-    if any(len(v) != 2 for v in verts):
+    rows = [_numbers(p, f"{field}.polygon[{i}]") for i, p in enumerate(pts)]
+    if any(len(r) != 2 for r in rows):
         raise ConfigError(f"{field}.polygon", "every vertex is [x, y]")
-    v = np.array([list(p) for p in verts], dtype=float)
-    return PolygonObstacle(_convex_ccw(v, f"{field}.polygon"))
+    return PolygonObstacle(_convex_ccw(np.array(rows, dtype=float), f"{field}.polygon"))
 
 
 def _numbers(value: Any, field: str) -> list[float]:
