@@ -391,6 +391,15 @@ class Tmpc:
         return g if -1.0 <= age <= self.config.guidance_max_age_s else None
 
     def _plan(self, state, predictions, path, guidance, now_s, extra) -> dict:
+        t0 = time.perf_counter()
+        m = self._plan_and_select(state, predictions, path, guidance, now_s, extra)
+        # the step by how many planners solved in it: the step's time depends on that count
+        # (a planner without a guidance trajectory of its own is not solved)
+        self.timings_ms.setdefault(f"mpcc_step_{extra.get('planners', 0)}_solves", []).append(
+            (time.perf_counter() - t0) * 1e3)
+        return m
+
+    def _plan_and_select(self, state, predictions, path, guidance, now_s, extra) -> dict:
         g = self._usable_guidance(guidance, now_s)
         assignment = {}
         if g is not None and self.k > 0:
@@ -469,6 +478,8 @@ class Tmpc:
 
     def take_timings_ms(self) -> dict[str, list]:
         """The times [ms] since the last call: `mpcc_solve` each planner's update, `mpcc_send`,
-        `mpcc_local`, `mpcc_wait` the parts of each update (PlannerPool.solve)."""
+        `mpcc_local`, `mpcc_wait` the parts of each update (PlannerPool.solve),
+        `mpcc_step_<n>_solves` the whole planning step (the solves and the selection) of the
+        updates in which n planners solved."""
         out, self.timings_ms = self.timings_ms, {"mpcc_solve": []}
         return out
