@@ -16,6 +16,10 @@ is non-finite or too close to a pedestrian, a bad state or path, an internal err
   comes within r + r_obs + `turn_in_place_range_m`: a disc turning in place covers no new ground,
   and a unicycle that already faces away can leave the pedestrian's path as soon as a plan allows
   it instead of having to turn first while the pedestrian closes in (docs/faults.md, link cut).
+- Given a `heading_rad` (the MPCC refused a plan that drove back along the reference path), once
+  at rest and with no pedestrian to turn away from, turn in place towards that heading (the
+  path's direction): a unicycle facing back down the path only ever finds plans that go on
+  backwards, since its model cannot reverse.
 - Without a finite state (the fallback): a standing plan at the origin and a command of zero
   speed and turn rate with the braking deceleration, which the robot bridge applies to its own
   state.
@@ -69,18 +73,20 @@ class Braking:
         self._roll = roll
 
     def plan(self, x0: np.ndarray | None, now_s: float, last: LastPlan | None,
-             peds: np.ndarray | None, static: tuple[Obstacle, ...] = ()) -> BrakingPlan:
+             peds: np.ndarray | None, static: tuple[Obstacle, ...] = (),
+             heading_rad: float | None = None) -> BrakingPlan:
         """Brake from x0 (None or non-finite: the standing fallback) at now_s [s] along `last`,
-        turning in place at rest away from the predicted pedestrians `peds` (n, N+1, 2) [m],
-        steering off the static obstacles `static` if braking along `last` would touch one."""
+        turning in place at rest away from the predicted pedestrians `peds` (n, N+1, 2) [m], or
+        else towards `heading_rad` [rad] when given, steering off the static obstacles `static`
+        if braking along `last` would touch one."""
         N, r = self.N, self.robot
         if x0 is None or not np.all(np.isfinite(x0)):
             return BrakingPlan(np.zeros((N + 1, NX)), np.zeros((N, 2)), float(r.brake_accel_mps2))
         if not static:
-            return self._brake(x0, now_s, last, peds, 0.0)
+            return self._brake(x0, now_s, last, peds, 0.0, heading_rad)
         best, best_gap = None, -np.inf
         for offset in STEER_OFFSETS:
-            b = self._brake(x0, now_s, last, peds, offset * r.omega_max_radps)
+            b = self._brake(x0, now_s, last, peds, offset * r.omega_max_radps, heading_rad)
             # the stages from 1 on: where the robot is now is not the plan's to change
             gap = float(np.min(clearance_m(static, b.states[1:, :2], r.radius_m)))
             if gap >= 0.0:
@@ -90,15 +96,18 @@ class Braking:
         return best
 
     def _brake(self, x0: np.ndarray, now_s: float, last: LastPlan | None, peds,
-               omega_offset_radps: float) -> BrakingPlan:
+               omega_offset_radps: float, heading_rad: float | None = None) -> BrakingPlan:
         """The braking motion from a finite x0 with the turn rate offset by `omega_offset_radps`
-        while moving (the offset stops with the robot)."""
+        while moving (the offset stops with the robot); at rest it turns towards the pedestrian
+        escape heading, or else towards `heading_rad` when given."""
         N, h, r = self.N, self.h, self.robot
         v0 = max(float(x0[3]), 0.0)
         inputs = np.zeros((N, 2))
         v = v0
         psi = float(x0[2])
         escape = self._escape_heading(x0, v0, peds) if self.config.turn_in_place_range_m > 0 else None
+        if escape is None and heading_rad is not None and math.isfinite(heading_rad):
+            escape = float(heading_rad)
         for k in range(N):
             a = max(r.brake_accel_mps2, -v / h)
             omega = 0.0

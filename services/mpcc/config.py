@@ -173,6 +173,12 @@ class MpccConfig:
     # braking plan at rest turns in place away from a pedestrian predicted within r + r_obs + this
     # of the stop position (0: never turns); see services/mpcc/braking.py
     turn_in_place_range_m: float = bounded(0.5, 0.0, 10.0)
+    # a plan that ends more than this behind its start along the reference path is not sent: the
+    # robot brakes and, at rest, turns to the path's direction (core.py, docs/faults.md)
+    backward_limit_m: float = bounded(1.0, 0.0, 1000.0)
+    # at rest and facing more than this away from the reference path's direction: turn in place
+    # towards it instead of planning (core.py); pi or more: never
+    turn_to_path_rad: float = bounded(1.5707963267948966, 0.0, 4.0)
     command_valid_for_s: float = bounded(0.25, 0.0, 10.0)     # VelocityCommand.valid_for_s
     init_from_guidance: bool = True                            # re-initialise on a new selected guidance ID
     planner: str = choice("mpcc", ("mpcc", "tmpc"))            # tmpc: parallel guided planners (`tmpc`)

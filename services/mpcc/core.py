@@ -48,6 +48,7 @@ from services.mpcc.model import NX, PathWindow, Rollout, project_points
 from services.mpcc.solver import OcpProblem, make_solver
 
 _ABSURD = 1e4  # a warm-start value beyond this (m, rad, m/s) is garbage: re-initialise
+REST_SPEED_MPS = 0.05  # at or below this speed the robot counts as at rest (a measured speed is noisy)
 
 
 @dataclass
@@ -85,6 +86,20 @@ class _Brake:
     guidance_id: int
     x0: np.ndarray | None
     peds: np.ndarray | None = None
+    heading_rad: float | None = None    # at rest, turn towards it (braking.py)
+
+
+def drives_back(reference: Polyline, states: np.ndarray, limit_m: float) -> bool:
+    """Whether the plan (states (N+1, >=2)) ends more than `limit_m` [m] behind where it starts,
+    measured along the reference path (arc length of the projections)."""
+    start, end = reference.project(states[0, :2]), reference.project(states[-1, :2])
+    return bool(end - start < -limit_m)
+
+
+def path_heading_rad(reference: Polyline, xy_m: np.ndarray) -> float:
+    """The reference path's direction [rad] at the projection of xy_m."""
+    t = reference.tangent(reference.project(np.asarray(xy_m, float)))
+    return math.atan2(float(t[1]), float(t[0]))
 
 
 def _measured(state: RobotState) -> np.ndarray:
@@ -194,6 +209,19 @@ class Mpcc:
         x_meas = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps], float)
         if not np.all(np.isfinite(x_meas)):
             return _Brake("bad-state", method, g_id, None)
+        # ---------------- at rest and facing away from the path: turn in place to it first. Why:
+        # at rest the plan's cost does not change with the turn rate (the unicycle covers no
+        # ground), so a solve from rest facing back along the path, or into the road's edge, keeps
+        # the robot standing there; braking turns it (towards a pedestrian's escape heading first)
+        # unless a pedestrian is predicted onto it where it stands: then the plan may dodge
+        heading_path = path_heading_rad(ref, x_meas[:2])
+        self._static_obstacles(path)        # this path's obstacles for the turn's check
+        if (x_meas[3] <= REST_SPEED_MPS
+                and abs(math.remainder(x_meas[2] - heading_path, 2.0 * math.pi)) > c.turn_to_path_rad):
+            turn = self._safe_brake(_Brake("turning", method, g_id, np.append(x_meas, 0.0), peds,
+                                           heading_path), now_s, ped_r)
+            if turn is not None:
+                return turn
         # ---------------- contouring path and the robot's progress on it
         cpath = g_path if method == "guidance" else ref
         s0 = float(cpath.project(x_meas[:2]))
@@ -278,6 +306,16 @@ class Mpcc:
             if b_viol is None or np.max(viol[1:]) >= np.max(b_viol[1:]) - c.collision_tolerance_m:
                 return brake
             status = "escape"
+        if status == "ok" and drives_back(ref, plan_states, c.backward_limit_m):
+            # the unicycle cannot reverse: a plan that drives back along the path comes from a
+            # robot turned away from it (swerving round pedestrians), and the velocity term
+            # rewards speed in any direction, so every later plan would go on backwards
+            # (docs/faults.md). Brake and, at rest, turn to the path's direction, unless braking
+            # runs into a pedestrian (then the plan is the way out).
+            back = self._safe_brake(_Brake("backwards", method, g_id, x0, peds, heading_path),
+                                    now_s, ped_r)
+            if back is not None:
+                return back
         if out.status == "qp-max-iter":
             extra["qp_note"] = "qp-max-iter"
         if c.planner == "tmpc":   # T-MPC compares the solves' objectives (services/mpcc/tmpc.py)
@@ -287,9 +325,21 @@ class Mpcc:
         self._last_plan = LastPlan(now_s, plan_states, u)
         return _Motion(status, method, g_id, plan_states, u, float(u[0, 0]), out.solve_ms)
 
+    def _safe_brake(self, stop: _Brake, now_s: float, ped_r: float) -> _Motion | None:
+        """The braking motion for `stop` if it keeps clear of the predicted pedestrians and the
+        static obstacles (the plan check's margin), else None. The warm start is dropped with
+        it: it lies in the way the robot is not to go, so the next solve starts along the path."""
+        brake = self._brake(stop, now_s)
+        viol = self._violation(brake.states, stop.peds, ped_r)
+        if viol is not None and np.max(viol[1:]) > self.config.collision_tolerance_m:
+            return None
+        self._warm = None
+        return brake
+
     def _brake(self, stop: _Brake, now_s: float) -> _Motion:
         """The braking motion along the last sent plan (braking.py), status braking:<reason>."""
-        b = self._braking.plan(stop.x0, now_s, self._last_plan, stop.peds, self._static)
+        b = self._braking.plan(stop.x0, now_s, self._last_plan, stop.peds, self._static,
+                               stop.heading_rad)
         return _Motion(f"braking:{stop.reason}", stop.method, stop.guidance_id, b.states, b.inputs,
                        b.accel_mps2)
 

@@ -45,6 +45,8 @@ margin_growth_mps: 0.0      # reacting pedestrians: a margin min(this * t_k, mar
 margin_growth_max_m: 0.3    # cap of that margin [m]
 collision_tolerance_m: 0.0   # the plan check refuses a plan closer than r + r_obs - this to a predicted pedestrian [m]
 turn_in_place_range_m: 0.5   # braking, once at rest: turn in place away from a pedestrian predicted within r + r_obs + this of the robot [m]; 0: never
+turn_to_path_rad: 1.5707963267948966  # at rest and facing more than this away from the path's direction: turn in place towards it first [rad]; pi: never
+backward_limit_m: 1.0        # a plan ending more than this behind its start along the reference path is not sent: brake, then turn to the path's direction at rest [m]
 command_valid_for_s: 0.25    # VelocityCommand.valid_for_s [s]
 init_from_guidance: true     # initialise the solver from the guidance trajectory when its selected ID changes
 planner: mpcc                # mpcc | tmpc (T-MPC++: several planners, best plan selected; method tmpc sets it)

@@ -45,12 +45,14 @@ from common.messages import (GuidanceTrajectories, MpccPlan, PedestrianPredictio
                              RobotState, VelocityCommand)
 from services.mpcc.braking import Braking, LastPlan
 from services.mpcc.config import MpccConfig
-from services.mpcc.core import Mpcc, MpccResult
+from services.mpcc.core import Mpcc, MpccResult, path_heading_rad
 from services.mpcc.model import Rollout
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
                                      common_objective, select_guided_first, select_plan)
 
 FEASIBLE = ("ok", "escape")
+# a planner's statuses that turn the robot to the path's direction at rest (core.py)
+TURN_STATUSES = ("braking:backwards", "braking:turning")
 # an assignment value: the guided planner is solved without guidance (as LMPCC from its own warm
 # start); given to the planner of the last selected guided plan while no guidance is usable
 CONTINUE = -2
@@ -315,6 +317,14 @@ class _Selected:
     followed: list = field(default_factory=list)   # trajectory ID each guided planner followed
 
 
+def _path_heading(path: ReferencePath, state: RobotState) -> float | None:
+    """The reference path's direction [rad] at the robot (None: no usable path or state)."""
+    try:
+        return path_heading_rad(Polyline(path.waypoints_m), np.array([state.x_m, state.y_m]))
+    except ValueError:
+        return None
+
+
 class Tmpc:
     """T-MPC++ with the `Mpcc` interface; `close()` stops its worker processes."""
 
@@ -417,6 +427,13 @@ class Tmpc:
         extra["solve_ms"] = max((o.step_ms for o in outcomes), default=0.0)
         extra["workers_lost"] = self.pool.lost
         if best is None:
+            # a planner that refused to drive back along the path, or turns to it at rest
+            # (core.py): the robot turns to the path's direction at rest, as a single MPCC does,
+            # instead of waiting turned away
+            turn = [o.status for o in outcomes if o.status in TURN_STATUSES]
+            if turn:
+                return self._brake(min(turn).split(":", 1)[1], state, now_s,
+                                   _path_heading(path, state))
             return self._brake("none-feasible", state, now_s)
         o: PlannerOutcome = best.payload
         self._sel.cls = o.cls
@@ -439,11 +456,13 @@ class Tmpc:
             return float(np.asarray(g.costs, float)[hit[0]]) if len(hit) else math.inf
         return o.objective_common
 
-    def _brake(self, reason: str, state: RobotState, now_s: float) -> dict:
+    def _brake(self, reason: str, state: RobotState, now_s: float,
+               heading_rad: float | None = None) -> dict:
         x0 = np.array([state.x_m, state.y_m, state.heading_rad, state.v_mps, 0.0], float)
         if not np.all(np.isfinite(x0)):
             x0 = None
-        b = self._braking.plan(x0, now_s, self._sel.last_plan, self._pedestrians(now_s))
+        b = self._braking.plan(x0, now_s, self._sel.last_plan, self._pedestrians(now_s),
+                               heading_rad=heading_rad)
         return {"status": f"braking:{reason}", "method": "lmpcc", "guidance_id": -1,
                 "states": b.states, "inputs": b.inputs, "accel": b.accel_mps2, "solve_ms": 0.0}
 

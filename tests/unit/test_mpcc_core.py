@@ -477,3 +477,59 @@ def test_growing_margin_keeps_clear_of_a_pedestrian_who_steps_in():
     print(f"least clearance without {plain:.3f} m, with margin growth 0.2 m/s {growing:.3f} m")
     assert plain < -0.03
     assert growing >= 0.0
+
+
+CORRIDOR = ReferencePath(stamp_s=0.0, road_width_m=7.0, v_ref_mps=2.0,
+                         waypoints_m=np.array([[0.0, 0.0], [38.0, 0.0]]))
+
+
+def guidance_ahead_of(t_s: float, x_m: float, y_m: float) -> GuidanceTrajectories:
+    """The guidance planner's kind of trajectory: from the robot ahead along the road at v_ref,
+    back to the centre line within 3 s (its goal lies ahead on the path)."""
+    k = np.arange(121) * H
+    pos = np.stack([x_m + 2.0 * k, y_m - y_m * np.clip(k / 3.0, 0.0, 1.0)], axis=1)
+    vel = np.gradient(pos, H, axis=0)
+    return GuidanceTrajectories(stamp_s=t_s, dt_s=H, selected=0, ids=np.array([7]), costs=np.array([1.0]),
+                                positions_m=pos[None], velocities_mps=vel[None])
+
+
+@pytest.mark.parametrize("heading_rad,v_mps", [(math.pi, 0.0), (math.pi, 1.4), (-2.6, 1.1)])
+def test_a_robot_turned_back_down_the_path_turns_round_instead_of_driving_back(mpcc, heading_rad, v_mps):
+    """Corridor-12 seed 39 of tmpc, reduced (docs/faults.md): the robot, turned away from the
+    path while swerving round pedestrians, stands or moves at the road's edge facing back down the
+    corridor, and every guidance trajectory leads forward. The MPCC must not drive it back along
+    the path (the unicycle cannot reverse, and its velocity term pays for speed in any direction,
+    so each plan went on backwards along the edge): it brakes, turns to the path's direction at
+    rest, then drives on forward."""
+    mpcc.reset()
+    x0_m = 10.0
+    x = np.array([x0_m, -3.17, heading_rad, v_mps, 0.0])
+    t, xs, statuses = 0.0, [], []
+    while t < 8.0:
+        res = mpcc.step(RobotState(t, *x[:4]), empty_predictions(t), CORRIDOR,
+                        guidance_ahead_of(t, x[0], x[1]), t)
+        assert_command_sane(res.command)
+        statuses.append(res.status)
+        x = rk4_step(x, np.array([res.command.accel_mps2, res.command.omega_radps]), H, lib=np)
+        x[3] = max(x[3], 0.0)
+        xs.append(x[0])
+        t += H
+    # no further back than the braking distance from 1.4 m/s and the plan check's limit
+    assert min(xs) > x0_m - 1.5
+    assert x[0] > x0_m + 5.0                        # then on towards the goal
+    assert math.cos(x[2]) > 0.9                     # facing the path's direction
+    assert "braking:turning" in statuses            # turned at rest, not in a reversing arc
+
+
+def test_at_rest_facing_back_a_pedestrian_coming_onto_the_robot_lets_it_plan_instead_of_turning(mpcc):
+    """Turning in place covers no new ground, so it is no way out of a pedestrian walking onto
+    the robot: then the plan is solved and sent as usual, whichever way it goes."""
+    mpcc.reset()
+    state = RobotState(0.0, 10.0, 0.0, math.pi, 0.0)
+    alone = mpcc.step(state, empty_predictions(0.0), CORRIDOR, None, 0.0)
+    assert alone.status == "braking:turning" and alone.command.v_mps == 0.0
+    mpcc.reset()
+    pred = walking_predictions([12.5, 0.0], [-1.0, 0.0], 0.0)    # reaches the robot within 2 s
+    res = mpcc.step(state, pred, CORRIDOR, None, 0.0)
+    assert res.status in ("ok", "escape")
+    assert np.linalg.norm(res.plan.states[-1, :2] - [10.0, 0.0]) > 0.2     # it leaves the spot

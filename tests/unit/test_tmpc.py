@@ -264,3 +264,39 @@ def test_lockstep_tmpc_random16_seed18_safe_where_the_common_objective_collided(
     rec = result.record
     assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
     assert rec.min_clearance_m > 0.0
+
+
+def test_planners_turning_to_the_path_turn_the_robot_at_rest():
+    # every planner refuses to plan from rest facing back down the path (core.py): the braking
+    # plan turns the robot in place towards the path's direction instead of holding it there
+    world = WorldConfig()
+    tm = Tmpc(load_config(planner="tmpc", tmpc={"guided_planners": 1, "workers": 0}), world)
+    try:
+        state = RobotState(stamp_s=0.0, x_m=10.0, y_m=-2.0, heading_rad=math.pi - 0.3, v_mps=0.0)
+        r = tm.step(state, _empty(0.0), ROAD, None, 0.0)
+        assert r.status == "braking:turning"
+        assert r.command.v_mps == 0.0
+        assert r.command.omega_radps == pytest.approx(-world.robot.omega_max_radps)   # the short way
+        states = r.plan.states
+        assert np.allclose(states[:, :2], [10.0, -2.0], atol=1e-9)    # no new ground covered
+        assert math.cos(states[-1, 2]) > math.cos(states[0, 2])
+        # an infeasible answer of every planner: braking without a turn (the old fallback)
+        n = tm.N
+        tm.pool.solve = lambda pb: [PlannerOutcome(i, UNGUIDED_CLASS, "lmpcc", "braking:infeasible",
+                                                   np.zeros((n + 1, 5)), np.zeros((n, 2)),
+                                                   1.0, 1.0, 1.0, 1.0) for i in range(2)]
+        r = tm.step(RobotState(stamp_s=0.05, x_m=10.0, y_m=-2.0, heading_rad=math.pi - 0.3,
+                               v_mps=0.0), _empty(0.05), ROAD, None, 0.05)
+        assert r.status == "braking:none-feasible" and r.command.omega_radps == 0.0
+    finally:
+        tm.close()
+
+
+def test_lockstep_tmpc_corridor12_seed39_does_not_drive_back_down_the_corridor():
+    # corridor-12 seed 39: stopped among pedestrians, the guided plan swerved the robot round
+    # until it faced back down the corridor, and from then on every plan drove back along the
+    # wall (each guidance trajectory leading forward) until the time limit (docs/faults.md)
+    result, sim = run_once(load_scenario("corridor-12"), "tmpc", 39)
+    sim.close()
+    rec = result.record
+    assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
