@@ -105,7 +105,7 @@ class Braking:
         inputs = np.zeros((N, 2))
         v = v0
         psi = float(x0[2])
-        escape = self._escape_heading(x0, v0, peds) if self.config.turn_in_place_range_m > 0 else None
+        escape = self.escape_heading(x0, v0, peds)
         if escape is None and heading_rad is not None and math.isfinite(heading_rad):
             escape = float(heading_rad)
         for k in range(N):
@@ -131,15 +131,15 @@ class Braking:
         states[:, 3] = np.maximum(states[:, 3], 0.0)
         return BrakingPlan(states, inputs, float(inputs[0, 0]))
 
-    def _escape_heading(self, x0: np.ndarray, v0: float, peds) -> float | None:
+    def escape_heading(self, x0: np.ndarray, v0: float, peds) -> float | None:
         """The heading [rad] that points away from the path of the pedestrian predicted to come
         closest to where braking stops the robot, or None when none comes within
-        r + r_obs + `turn_in_place_range_m`.
+        r + r_obs + `turn_in_place_range_m` (or that range is 0).
 
         The direction is from that pedestrian's closest predicted point to the stop position:
         perpendicular to its path for one walking past (the side to leave by); for one walking
         straight at the stop position, the perpendicular of its velocity nearer the heading."""
-        if peds is None or peds.shape[0] == 0:
+        if peds is None or peds.shape[0] == 0 or not self.config.turn_in_place_range_m > 0:
             return None
         r = self.robot
         d_stop = v0 * v0 / (2.0 * -r.brake_accel_mps2)

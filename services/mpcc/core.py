@@ -27,6 +27,11 @@
   received (with `predictions_required`, the default: a predictor or detector not up yet is not
   an empty road) cap the speed at `unknown_speed_mps`. A predictions message with no pedestrians from a live
   predictor is an empty road.
+- No driving back down the path: a plan ending more than `backward_limit_m` behind its start
+  along the reference path brakes (braking:backwards); at rest and facing more than
+  `turn_to_path_rad` away from the path's direction, the robot turns in place towards it before
+  planning (braking:turning); either gives way to the plan when its braking motion would bring
+  a pedestrian onto the robot.
 """
 from __future__ import annotations
 
@@ -212,14 +217,17 @@ class Mpcc:
         # ---------------- at rest and facing away from the path: turn in place to it first. Why:
         # at rest the plan's cost does not change with the turn rate (the unicycle covers no
         # ground), so a solve from rest facing back along the path, or into the road's edge, keeps
-        # the robot standing there; braking turns it (towards a pedestrian's escape heading first)
-        # unless a pedestrian is predicted onto it where it stands: then the plan may dodge
+        # the robot standing there. Not with a pedestrian to turn away from (braking.py: the plan
+        # is to leave its path from there), nor when one is predicted onto the robot where it
+        # stands (then the plan may dodge).
         heading_path = path_heading_rad(ref, x_meas[:2])
         self._static_obstacles(path)        # this path's obstacles for the turn's check
+        x_rest = np.append(x_meas, 0.0)
         if (x_meas[3] <= REST_SPEED_MPS
-                and abs(math.remainder(x_meas[2] - heading_path, 2.0 * math.pi)) > c.turn_to_path_rad):
-            turn = self._safe_brake(_Brake("turning", method, g_id, np.append(x_meas, 0.0), peds,
-                                           heading_path), now_s, ped_r)
+                and abs(math.remainder(x_meas[2] - heading_path, 2.0 * math.pi)) > c.turn_to_path_rad
+                and self._braking.escape_heading(x_rest, 0.0, peds) is None):
+            turn = self._safe_brake(_Brake("turning", method, g_id, x_rest, peds, heading_path),
+                                    now_s, ped_r)
             if turn is not None:
                 return turn
         # ---------------- contouring path and the robot's progress on it
