@@ -30,8 +30,9 @@
 - No driving back down the path: a plan ending more than `backward_limit_m` behind its start
   along the reference path brakes (braking:backwards); at rest and facing more than
   `turn_to_path_rad` away from the path's direction, the robot turns in place towards it before
-  planning (braking:turning); either gives way to the plan when its braking motion would bring
-  a pedestrian onto the robot.
+  planning (braking:turning), unless a pedestrian is near enough for braking's turn away from
+  it; either gives way to the plan when its braking motion would bring a pedestrian onto the
+  robot.
 """
 from __future__ import annotations
 
