@@ -84,8 +84,8 @@ class GuidanceConfig:
     clearance_margin_m: float = bounded(0.1, 0.0, 1.0)
     # reacting pedestrians: R grows with the time t of the check, by min(clearance_growth_mps t,
     # clearance_growth_max_m), as the MPCC's margin_growth_mps does (0: off); services/guidance/obstacles.py
-    clearance_growth_mps: float = bounded(0.0, 0.0, 10.0)
-    clearance_growth_max_m: float = bounded(0.3, 0.0, 2.0)
+    clearance_growth_mps: float = bounded(0.1, 0.0, 10.0)
+    clearance_growth_max_m: float = bounded(0.15, 0.0, 2.0)
 
     # Goal (Section IV 'Notes on Implementation')
     goal_lateral_step_m: float = bounded(0.1, 0.01, 10.0)  # projection search to a free goal

@@ -22,8 +22,8 @@ max_trajectories: 8          # distinct guidance trajectories
 max_search_paths: 64         # start-goal paths the depth-first search visits at most
 
 clearance_margin_m: 0.1      # [m] discs of R = r + r_obs + this (beyond the paper): the MPCC keeps r + r_obs + 0.02 + up to 0.15 m of uncertainty
-clearance_growth_mps: 0.0    # [m/s] reacting pedestrians: R grows with the check's time t by min(this * t, clearance_growth_max_m); 0: off
-clearance_growth_max_m: 0.3  # [m] cap of that growth
+clearance_growth_mps: 0.1    # [m/s] reacting pedestrians: R grows with the check's time t by min(this * t, clearance_growth_max_m); 0: off (docs/worlds.md)
+clearance_growth_max_m: 0.15 # [m] cap of that growth
 
 # Goal
 goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-free goal

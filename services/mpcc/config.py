@@ -22,7 +22,7 @@ class MpccWeights:
     (paper Eq. in Sec. IV, Table I). Dimensionless relative weights on errors in m, m/s, m/s^2, rad/s."""
 
     contour: float = bounded(0.01, 0.0, 1e6)            # w_c for LMPCC (following the reference path) [1/m^2]
-    contour_guidance: float = bounded(0.5, 0.0, 1e6)    # w_c when following a guidance trajectory [1/m^2]
+    contour_guidance: float = bounded(0.15, 0.0, 1e6)    # w_c when following a guidance trajectory [1/m^2]
     lag: float = bounded(0.01, 0.0, 1e6)                # w_l [1/m^2]
     velocity: float = bounded(0.3, 0.0, 1e6)            # w_v [s^2/m^2]
     acceleration: float = bounded(0.05, 0.0, 1e6)       # w_a [s^4/m^2]

@@ -16,7 +16,7 @@ qp_mode: speed_abs           # hpipm preset: speed_abs (measured fastest here, s
 regularisation: 1.0e-6       # added to the Gauss-Newton Hessian diagonal [-]
 weights:                     # Table I (relative weights; errors in m, m/s, m/s^2, rad/s)
   contour: 0.01              # LMPCC contouring [1/m^2]
-  contour_guidance: 0.5      # contouring when following a guidance trajectory [1/m^2]
+  contour_guidance: 0.15     # contouring when following a guidance trajectory [1/m^2] (paper: 0.5; docs/worlds.md)
   lag: 0.01                  # lag [1/m^2]
   velocity: 0.3              # velocity tracking [s^2/m^2]
   acceleration: 0.05         # [s^4/m^2]

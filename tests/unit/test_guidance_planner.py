@@ -72,10 +72,11 @@ class NoReintroduction(GuidancePlanner):
 
 
 def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_class=GuidancePlanner,
-                       **overrides):
+                       from_step: int = 0, **overrides):
     """Kinematic follow: the robot moves to the selected trajectory's next sample each step.
     Returns (ID switches, side switches) counted while the pedestrians are ahead of the robot by
-    more than the combined radius (until robot and pedestrians are abreast)."""
+    more than the combined radius (until robot and pedestrians are abreast), from iteration
+    `from_step` on."""
     planner = planner_class(load_config(propagation=propagation, seed=seed, **overrides), WorldConfig())
     x, v = np.zeros(2), np.zeros(2)
     ids, sides = [], []
@@ -87,7 +88,7 @@ def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_c
         if tr.selected < 0:
             x = x + v * 0.05
             continue
-        if x[0] < P0[0, 0] + V[0, 0] * t - (0.325 + 0.3):
+        if k >= from_step and x[0] < P0[0, 0] + V[0, 0] * t - (0.325 + 0.3):
             ids.append(int(tr.ids[tr.selected]))
             sides.append(passing_side(tr, tr.selected, t))
         x = tr.positions_m[tr.selected, 1].copy()
@@ -99,25 +100,34 @@ def simulate_encounter(propagation: bool, seed: int, steps: int = 100, planner_c
 
 
 def test_propagation_keeps_the_selected_trajectory_through_headon():
-    """Defaults (goal row on): its trajectories change their last connector (another goal of
-    the row) between iterations; re-identification by topology and the relative consistency
-    penalty keep the choice: 0 ID and 0 side switches on 10 planner seeds (the figure of
+    """Goal row on: its trajectories change their last connector (another goal of the row)
+    between iterations; re-identification by topology and the relative consistency penalty keep
+    the choice: 0 ID and 0 side switches on 10 planner seeds with a constant R (the figure of
     README.md and services/guidance/README.md), fewer side switches than without propagation
-    (4 seeds)."""
+    (4 seeds). With the defaults' R growing with time (clearance_growth_mps) the two ways past
+    change shape more between the first iterations: planner seed 6 takes the other way at the
+    first re-plan from rest (t = 0.05 s; the other way's cost fell below 0.7 times the first
+    one's, the relative penalty's threshold); none switches after that."""
+    bare = [simulate_encounter(True, s, clearance_growth_mps=0.0) for s in range(10)]
     on = [simulate_encounter(True, s) for s in range(10)]
+    under_way = [simulate_encounter(True, s, from_step=1) for s in range(10)]
     off = [simulate_encounter(False, s) for s in range(4)]
-    print("propagation on  (id switches, side switches):", on)
+    print("propagation on, constant R (id switches, side switches):", bare)
+    print("propagation on, defaults:", on, "after the first re-plan:", under_way)
     print("propagation off (id switches, side switches):", off)
-    assert all(ids == 0 and sides == 0 for ids, sides in on)
-    assert sum(s for _, s in off) > sum(s for _, s in on)
+    assert all(ids == 0 and sides == 0 for ids, sides in bare)
+    assert all(ids == 0 and sides == 0 for ids, sides in under_way)
+    assert sum(ids for ids, _ in on) <= 1 and sum(sides for _, sides in on) <= 1
+    assert sum(s for _, s in off) > sum(s for _, s in bare)
     assert sum(s for _, s in off) >= 3
 
 
 def test_propagation_keeps_the_selected_trajectory_with_one_goal_and_no_margin():
-    """The paper's single goal and bare R = r + r_obs (the defaults add a goal row and a
-    clearance margin), re-identification and the relative consistency penalty as configured:
+    """The paper's single goal and bare R = r + r_obs (the defaults add a goal row, a
+    clearance margin and its growth with time), re-identification and the relative consistency penalty as configured:
     the choice is kept through the encounter as well."""
-    on = [simulate_encounter(True, s, multi_goal=False, clearance_margin_m=0.0) for s in range(4)]
+    on = [simulate_encounter(True, s, multi_goal=False, clearance_margin_m=0.0, clearance_growth_mps=0.0)
+          for s in range(4)]
     print("single goal, no margin, propagation on (id switches, side switches):", on)
     assert all(ids == 0 and sides == 0 for ids, sides in on)
 
@@ -243,8 +253,11 @@ def test_goal_projected_sideways_and_horizon_reduced():
     planner = GuidancePlanner(load_config(), WorldConfig())
     res = planner.step(RobotState(0.0, 0, 0, 0, 0), pred, PATH, 0.0, debug=True)
     g = res.debug["goals_xyt"][0]
-    # the first 0.1 m step at or beyond R = r + r_obs + clearance margin (0.725 m: 0.8 m)
-    first_free_m = np.ceil(planner.radius_m / 0.1 - 1e-9) * 0.1
+    # the first 0.1 m step at or beyond R(t) = r + r_obs + clearance margin + the growth at the
+    # goal's time t = 6 s (0.725 + 0.15 m: 0.9 m)
+    cfg = planner.config
+    radius_at_goal_m = planner.radius_m + min(cfg.clearance_growth_mps * g[2], cfg.clearance_growth_max_m)
+    first_free_m = np.ceil(radius_at_goal_m / 0.1 - 1e-9) * 0.1
     assert planner.radius_m == pytest.approx(0.325 + 0.3 + planner.config.clearance_margin_m)
     assert g[0] == pytest.approx(12.0) and abs(g[1]) == pytest.approx(first_free_m, abs=1e-9)
     # a wall of pedestrians across the whole road at x = 12 at t = 6: the horizon is reduced
