@@ -255,11 +255,16 @@ def test_a_killed_worker_is_dropped_and_the_others_still_decide():
         tm.close()
 
 
-def test_lockstep_tmpc_random16_seed18_safe_where_the_common_objective_collided():
-    # random-16 seed 18: with objective 'common' the unguided plan won almost every update and
-    # the robot, driving as LMPCC, was hit (docs/tmpc.md); ranked by J_select, with the selected
-    # guided planner going on while the guidance is lost, it passes (Guidance-MPCC does)
-    result, sim = run_once(load_scenario("random-16"), "tmpc", 18)
+@pytest.mark.parametrize("scenario, seed", [("random-16", 18), ("corridor-12", 39)],
+                         ids=["random16-seed18-common-objective", "corridor12-seed39-drove-back"])
+def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed):
+    """random-16 seed 18: with objective 'common' the unguided plan won almost every update and
+    the robot, driving as LMPCC, was hit (docs/tmpc.md); ranked by J_select, with the selected
+    guided planner going on while the guidance is lost, it passes (Guidance-MPCC does).
+    corridor-12 seed 39: stopped among pedestrians, the guided plan swerved the robot round until
+    it faced back down the corridor, and from then on every plan drove back along the wall (each
+    guidance trajectory leading forward) until the time limit (docs/faults.md)."""
+    result, sim = run_once(load_scenario(scenario), "tmpc", seed)
     sim.close()
     rec = result.record
     assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
@@ -290,13 +295,3 @@ def test_planners_turning_to_the_path_turn_the_robot_at_rest():
         assert r.status == "braking:none-feasible" and r.command.omega_radps == 0.0
     finally:
         tm.close()
-
-
-def test_lockstep_tmpc_corridor12_seed39_does_not_drive_back_down_the_corridor():
-    # corridor-12 seed 39: stopped among pedestrians, the guided plan swerved the robot round
-    # until it faced back down the corridor, and from then on every plan drove back along the
-    # wall (each guidance trajectory leading forward) until the time limit (docs/faults.md)
-    result, sim = run_once(load_scenario("corridor-12"), "tmpc", 39)
-    sim.close()
-    rec = result.record
-    assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0

@@ -1,0 +1,48 @@
+adaptive_horizon: true
+arc_half_angle_rad: 1.2
+check_acceleration: true
+clearance_growth_max_m: 0.15
+clearance_growth_mps: 0.1
+clearance_margin_m: 0.1
+consistency_from_plan: false
+debug: false
+dt_s: 0.05
+goal_count: 5
+goal_lateral_step_m: 0.1
+horizon_reduction_factor: 0.6
+horizon_reductions: 2
+horizon_steps: 120
+max_samples: 40
+max_search_paths: 64
+max_trajectories: 8
+multi_goal: true
+oversampling: 4
+propagation: true
+rate_hz: 20.0
+reidentify_by_topology: true
+replace_length: state_time
+resample_min_time_s: 0.05
+sample_time_margin_s: 0.2
+sampling: arc
+seed: 0
+segment_check: cv
+selection:
+  acceleration_discount: 0.95
+  acceleration_weight: 100.0
+  consistency_fraction: 0.3
+  consistency_weight: 25.0
+  goal_weight: 25.0
+  length_weight: 1.0
+  samples: 20
+  velocity_weight: 100.0
+smoothing:
+  control_points: 20
+  geometric_weight: 25.0
+  obstacle_range_m: 4.0
+  obstacle_weight: 0.5
+  smoothness_weight: 10.0
+  velocity_weight: 0.01
+tick_on: predictions
+time_limit_ms: 0.0
+topology: uvd
+topology_check_dt_s: 0.1
