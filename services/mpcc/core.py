@@ -222,7 +222,7 @@ class Mpcc:
         # is to leave its path from there), nor when one is predicted onto the robot where it
         # stands (then the plan may dodge).
         heading_path = path_heading_rad(ref, x_meas[:2])
-        self._static_obstacles(path)        # this path's obstacles for the turn's check
+        static = self._static_obstacles(path)   # the path's, for the turn's check and the solve
         x_rest = np.append(x_meas, 0.0)
         if (x_meas[3] <= REST_SPEED_MPS
                 and abs(math.remainder(x_meas[2] - heading_path, 2.0 * math.pi)) > c.turn_to_path_rad
@@ -261,7 +261,6 @@ class Mpcc:
         centre = np.einsum("kd,kd->k", nrm, foot)
         ped_a, ped_b, used = self._collision_params(peds, peds_margin, ped_r, pbar, x0)
         extra["n_peds"] = int(used)
-        static = self._static_obstacles(path)
         problem, solver, static_a, static_b = self.problem, self.solver, None, None
         if static and c.static_obstacle_slots > 0:
             problem, solver = self._with_static()

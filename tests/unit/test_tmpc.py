@@ -255,16 +255,24 @@ def test_a_killed_worker_is_dropped_and_the_others_still_decide():
         tm.close()
 
 
-@pytest.mark.parametrize("scenario, seed", [("random-16", 18), ("corridor-12", 39)],
+# corridor-12 seed 39 reaches the turned-back robot only with the settings it was found with:
+# with the defaults since 2026-12-23 (contour_guidance 0.15, the guidance's discs growing) the run
+# succeeds with or without the guard against driving back, so it is pinned to the former ones
+FORMER_SETTINGS = {"mpcc": {"weights": {"contour_guidance": 0.5}},
+                   "guidance": {"clearance_growth_mps": 0.0}}
+
+
+@pytest.mark.parametrize("scenario, seed, overrides",
+                         [("random-16", 18, None), ("corridor-12", 39, FORMER_SETTINGS)],
                          ids=["random16-seed18-common-objective", "corridor12-seed39-drove-back"])
-def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed):
+def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed, overrides):
     """random-16 seed 18: with objective 'common' the unguided plan won almost every update and
     the robot, driving as LMPCC, was hit (docs/tmpc.md); ranked by J_select, with the selected
     guided planner going on while the guidance is lost, it passes (Guidance-MPCC does).
     corridor-12 seed 39: stopped among pedestrians, the guided plan swerved the robot round until
     it faced back down the corridor, and from then on every plan drove back along the wall (each
     guidance trajectory leading forward) until the time limit (docs/faults.md)."""
-    result, sim = run_once(load_scenario(scenario), "tmpc", seed)
+    result, sim = run_once(load_scenario(scenario), "tmpc", seed, overrides=overrides)
     sim.close()
     rec = result.record
     assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
