@@ -17,8 +17,10 @@ into typed dataclasses by `common.config` (a bad file is refused naming the fiel
         options: {}             # keyword overrides passed to build_node
         module: null            # factory "package.module:function" (default: the registry's)
 
-Every service connects to the listen endpoints of all the other services in the file plus
-`connect`, so peers on loopback form a full mesh with no router. No zenoh here: launch and the
+Every service connects to the listen endpoints of the services listed before it in the file
+plus `connect`, so peers on loopback form a full mesh with no router, each pair linked by one
+side's dial (`connect_for`). Of two placements that link up (robot and laptop), one lists the
+other's endpoints in `connect`: deploy/robot.yaml does, deploy/laptop.yaml does not. No zenoh here: launch and the
 tools read placements without opening a session.
 """
 from __future__ import annotations
@@ -103,10 +105,14 @@ class Placement:
         return tuple(dict.fromkeys(eps))
 
     def connect_for(self, name: str) -> tuple[str, ...]:
-        """Endpoints service `name` connects to: the first listen endpoint of every other
-        service (one link per pair is enough; Zenoh keeps one session per peer) and `connect`."""
+        """Endpoints service `name` connects to: the first listen endpoint of every service
+        listed before it in the file, and `connect`. Each pair of services is dialled from one
+        side only: with both sides dialling, a process frozen past its lease (SIGSTOP, a stalled
+        host) could take the other's new link into its stale session, and data stopped flowing
+        one way between the two with the link up (Zenoh issue #2806; docs/faults.md)."""
         own = set(self.services[name].listen)
-        eps = [svc.listen[0] for other, svc in self.services.items() if other != name and svc.listen]
+        before = list(self.services)[:list(self.services).index(name)]
+        eps = [self.services[other].listen[0] for other in before if self.services[other].listen]
         eps += list(self.connect) + list(self.services[name].connect)
         return tuple(ep for ep in dict.fromkeys(eps) if ep not in own)
 

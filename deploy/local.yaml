@@ -1,5 +1,6 @@
 # Everything on this machine: four peer processes on loopback, no router.
-# Each service listens on its own loopback port and connects to the others' (a full mesh);
+# Each service listens on its own loopback port and connects to those listed before it (a full
+# mesh, each pair dialled from one side);
 # `gmpcc monitor|echo|hz|inject` connect to these endpoints by default.
 #   gmpcc launch deploy/local.yaml
 namespace: gmpcc

@@ -126,6 +126,9 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, identity: str = OBSERVE
     parser.set_defaults(default_identity=identity)
 
 
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}
+
+
 def build_config(opts: SessionOptions) -> zenoh.Config:
     """A zenoh.Config from options: the file (if any), then the explicit settings on top."""
     cfg = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
@@ -135,6 +138,10 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     if opts.config_file is None:
         # multicast scouting is unreliable in containers and would reach beyond loopback
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(opts.multicast))
+        # each pair of peers is dialled from one side only (common.placement), so a peer that
+        # started before the one it dials links when its retry comes round: retry every 0.25 s
+        # growing to 0.5 s, as deploy/zenoh/split-peer.json5 (Zenoh's default grows to 4 s)
+        cfg.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     if opts.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
     if opts.listen:

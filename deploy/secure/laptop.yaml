@@ -5,9 +5,8 @@ namespace: gmpcc
 mode: peer
 zenoh_config: ../zenoh/split-peer.json5   # multicast off, connect retried every 0.25-0.5 s
 lease_ms: 1000
-connect:                  # the robot's services
-  - tls/10.213.0.1:7451
-  - tls/10.213.0.1:7454
+# no `connect`: the robot's services dial these (deploy/robot.yaml), one dial per pair of
+# services (two-way dialling can leave a resumed process's data undelivered: docs/faults.md)
 services:
   predictor:
     host: laptop

@@ -56,9 +56,14 @@ def test_deploy_placements_load():
     robot, laptop = load_placement(DEPLOY_DIR / "robot.yaml"), load_placement(DEPLOY_DIR / "laptop.yaml")
     assert set(robot.services) == {"robot_bridge", "mpcc"}
     assert set(laptop.services) == {"predictor", "guidance"}
-    # each side connects to the other's services
-    assert set(robot.connect) <= {ep for s in laptop.services.values() for ep in s.listen}
-    assert set(laptop.connect) <= {ep for s in robot.services.values() for ep in s.listen}
+    # one dial per pair of services: the robot dials each of the laptop's, the laptop none, and
+    # in a file each service dials those listed before it
+    assert set(robot.connect) == {s.listen[0] for s in laptop.services.values()}
+    assert laptop.connect == []
+    assert robot.connect_for("robot_bridge") == tuple(robot.connect)
+    assert robot.connect_for("mpcc") == (robot.services["robot_bridge"].listen[0], *robot.connect)
+    assert laptop.connect_for("predictor") == ()
+    assert laptop.connect_for("guidance") == (laptop.services["predictor"].listen[0],)
 
 
 @pytest.mark.parametrize("change, field", [
