@@ -19,9 +19,9 @@ into typed dataclasses by `common.config` (a bad file is refused naming the fiel
 
 Every service connects to the listen endpoints of the services listed before it in the file
 plus `connect`, so peers on loopback form a full mesh with no router, each pair linked by one
-side's dial (`connect_for`). Of two placements that link up (robot and laptop), one lists the
-other's endpoints in `connect`: deploy/robot.yaml does, deploy/laptop.yaml does not. No zenoh here: launch and the
-tools read placements without opening a session.
+side's dial (`connect_for`). Of two placements that link up (robot and laptop), only one lists
+the other's endpoints in `connect`: deploy/robot.yaml does, deploy/laptop.yaml does not. No
+zenoh here: launch and the tools read placements without opening a session.
 """
 from __future__ import annotations
 
