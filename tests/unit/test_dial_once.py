@@ -37,4 +37,5 @@ def test_every_deployed_placement_pair_dials_each_pair_once():
         connect = {n: p.connect_for(n) for p in places for n in p.services}
         listen = {n: tuple(s.listen) for p in places for n, s in p.services.items()}
         counts = _dials(connect, listen)
-        assert set(counts.values()) == {1}, (files, {tuple(k): v for k, v in counts.items() if v != 1})
+        twice_or_never = {tuple(k): v for k, v in counts.items() if v != 1}
+        assert set(counts.values()) == {1}, (files, twice_or_never)
