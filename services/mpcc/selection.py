@@ -40,6 +40,7 @@ class Candidate:
     feasible: bool
     objective: float
     payload: object = field(default=None, repr=False)
+    clear: bool = True          # its plan clear of the predicted pedestrians (status 'ok')
 
 
 def rank_trajectories(costs: np.ndarray) -> np.ndarray:
@@ -119,3 +120,15 @@ def select_guided_first(candidates: list[Candidate], previous_cls: int | None,
         return best
     return select_plan([c for c in candidates if c.cls == UNGUIDED_CLASS], previous_cls,
                        consistency_factor)
+
+
+def select_clear_first(candidates: list[Candidate], previous_cls: int | None,
+                       consistency_factor: float, select=select_plan) -> Candidate | None:
+    """`select` among the candidates whose plan is clear of the predicted pedestrians; only when
+    none is, among every feasible one (an 'escape': a plan that leaves a margin the robot is
+    already inside, services/mpcc/core.py). Why: ranked together, the guidance's best class won
+    with an escape plan through a pedestrian while another class's plan was clear (random-8
+    seed 180, docs/tmpc.md)."""
+    clear = [c for c in candidates if c.clear]
+    return (select(clear, previous_cls, consistency_factor)
+            or select(candidates, previous_cls, consistency_factor))

@@ -7,8 +7,8 @@ interface as `Mpcc`, so the MPCC node runs either.
   distinct guidance trajectories as ranked by the guidance planner's own selection cost J_select
   (services/mpcc/selection.py), plus with `tmpc.unguided` one MPCC without guidance (LMPCC on the
   reference path). Each is an `Mpcc` built once and reused (its warm start, its guidance ID).
-- Selection: among the feasible plans (status 'ok' or 'escape') the lowest objective wins
-  (`tmpc.objective`, default 'guidance': the guided plans by the guidance's J_select, the
+- Selection: among the feasible plans (status 'ok'; 'escape' only when no plan is 'ok') the
+  lowest objective wins (`tmpc.objective`, default 'guidance': the guided plans by the guidance's J_select, the
   unguided one as their fallback, services/mpcc/selection.py); the
   planner that follows the previously selected class (guidance trajectory ID, or the unguided
   one) has its objective multiplied by `tmpc.consistency_factor` (default 0.75). The selected
@@ -48,7 +48,8 @@ from services.mpcc.config import MpccConfig
 from services.mpcc.core import Mpcc, MpccResult, path_heading_rad
 from services.mpcc.model import Rollout
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
-                                     common_objective, select_guided_first, select_plan)
+                                     common_objective, select_clear_first,
+                                     select_guided_first, select_plan)
 
 FEASIBLE = ("ok", "escape")
 # a planner's statuses that turn the robot to the path's direction at rest (core.py)
@@ -427,10 +428,11 @@ class Tmpc:
         for part, ms in getattr(self.pool, "last_ms", {}).items():
             self.timings_ms.setdefault(f"mpcc_{part}", []).append(ms)
         mode = self.config.tmpc.objective
-        cands = [Candidate(o.planner, o.cls, o.feasible, self._objective(o, g, mode), o)
-                 for o in outcomes]
+        cands = [Candidate(o.planner, o.cls, o.feasible, self._objective(o, g, mode), o,
+                           clear=o.status == "ok") for o in outcomes]
         select = select_guided_first if mode == "guidance" else select_plan
-        best = select(cands, self._sel.cls, self.config.tmpc.consistency_factor)
+        best = select_clear_first(cands, self._sel.cls, self.config.tmpc.consistency_factor,
+                                  select)
         extra["planners"] = len(outcomes)
         extra["feasible"] = sum(c.feasible for c in cands)
         extra["solve_ms"] = max((o.step_ms for o in outcomes), default=0.0)

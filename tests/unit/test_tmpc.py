@@ -14,7 +14,8 @@ from common import keys
 from common.runtime.node import Bus, BusContext
 from services.mpcc.config import load_config
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
-                                     common_objective, select_guided_first, select_plan)
+                                     common_objective, select_clear_first, select_guided_first,
+                                     select_plan)
 from services.mpcc.tmpc import PlannerOutcome, Tmpc
 from sim.lockstep import run_once
 from sim.metrics import SUCCESS
@@ -68,6 +69,25 @@ def test_guidance_objective_prefers_a_feasible_guided_plan_over_a_cheaper_unguid
     assert select_guided_first(c, 3, 0.75).cls == UNGUIDED_CLASS
     assert select_guided_first(_cands((3, 1.0, False), (UNGUIDED_CLASS, 2.0, False)), 3, 0.75) is None
 
+
+
+def test_a_clear_plan_beats_an_escape_of_a_better_ranked_class():
+    """An 'escape' (feasible, but the robot already inside a pedestrian's margin) is sent only
+    when no candidate's plan is clear, whatever its objective or the consistency factor."""
+    def cands(*specs):   # (class, objective, clear)
+        return [Candidate(i, cls, True, obj, clear=clear) for i, (cls, obj, clear) in enumerate(specs)]
+
+    c = cands((3, 5.0, False), (5, 8.0, True), (UNGUIDED_CLASS, 2.0, True))
+    assert select_guided_first(c, 3, 0.75).cls == 3                        # ranked together
+    assert select_clear_first(c, 3, 0.75, select_guided_first).cls == 5    # 5 is clear
+    # no guided plan clear: the clear unguided plan before the guided escape
+    c = cands((3, 5.0, False), (5, 8.0, False), (UNGUIDED_CLASS, 2.0, True))
+    assert select_clear_first(c, 3, 0.75, select_guided_first).cls == UNGUIDED_CLASS
+    # none clear: the escapes ranked as before
+    c = cands((3, 5.0, False), (5, 4.0, False))
+    assert select_clear_first(c, 3, 0.75, select_guided_first).cls == 3    # 3.75 < 4
+    assert select_clear_first(c, None, 0.75).cls == 5
+    assert select_clear_first([], None, 0.75) is None
 
 def test_guidance_objective_is_the_j_select_of_the_class_followed():
     from types import SimpleNamespace
@@ -263,15 +283,19 @@ FORMER_SETTINGS = {"mpcc": {"weights": {"contour_guidance": 0.5}},
 
 
 @pytest.mark.parametrize("scenario, seed, overrides",
-                         [("random-16", 18, None), ("corridor-12", 39, FORMER_SETTINGS)],
-                         ids=["random16-seed18-common-objective", "corridor12-seed39-drove-back"])
+                         [("random-16", 18, None), ("corridor-12", 39, FORMER_SETTINGS),
+                          ("random-8", 180, None)],
+                         ids=["random16-seed18-common-objective", "corridor12-seed39-drove-back",
+                              "random8-seed180-escape-over-clear"])
 def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed, overrides):
     """random-16 seed 18: with objective 'common' the unguided plan won almost every update and
     the robot, driving as LMPCC, was hit (docs/tmpc.md); ranked by J_select, with the selected
     guided planner going on while the guidance is lost, it passes (Guidance-MPCC does).
     corridor-12 seed 39: stopped among pedestrians, the guided plan swerved the robot round until
     it faced back down the corridor, and from then on every plan drove back along the wall (each
-    guidance trajectory leading forward) until the time limit (docs/faults.md)."""
+    guidance trajectory leading forward) until the time limit (docs/faults.md).
+    random-8 seed 180: the guidance's best class won with 'escape' plans through a pedestrian
+    (-0.176 m) while other classes' plans were clear (docs/tmpc.md)."""
     result, sim = run_once(load_scenario(scenario), "tmpc", seed, overrides=overrides)
     sim.close()
     rec = result.record
