@@ -1,0 +1,50 @@
+"""tmpc against Guidance-MPCC, seed by seed, from bench JSONs (docs/tmpc.md, "2026-12-23").
+
+usage: python3 docs/results/tmpc_200_2026-12-23/compare.py TMPC_JSON...
+The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": a
+success without a severe collision (deeper than 0.05 m) and without touching a static obstacle."""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent.parent
+BASELINES = ("table2_guidance_2026-12-23.json", "corridor_4_8_12_guidance_2026-12-23.json",
+             "corridor24_guidance_2026-12-23.json")
+
+
+def records(path: Path, method: str) -> dict:
+    return {sc: {r["seed"]: r for r in ms[method]["run_records"]}
+            for sc, ms in json.loads(path.read_text())["results"].items() if method in ms}
+
+
+def safe(r: dict) -> bool:
+    clearance = r["min_clearance_m"] if r["min_clearance_m"] is not None else np.inf
+    return r["outcome"] == "success" and clearance >= -0.05 and not r["obstacle_collision"]
+
+
+def summary(runs: dict, seeds: list) -> tuple:
+    durations = [runs[k]["duration_s"] for k in seeds if runs[k]["outcome"] == "success"]
+    return (sum(safe(runs[k]) for k in seeds), sum(runs[k]["collided"] for k in seeds),
+            float(np.median(durations)), min(runs[k]["min_clearance_m"] for k in seeds))
+
+
+base = {}
+for name in BASELINES:
+    base.update(records(RESULTS / name, "guidance"))
+print("| scenario | runs | Guidance-MPCC safe / collision runs / median [s] | tmpc safe / collision "
+      "runs / median [s] | paired duration difference, median / mean [s] | worst clearance "
+      "G / T [m] | tmpc at least as safe, no longer |")
+print("|---|---|---|---|---|---|---|")
+for path in sys.argv[1:]:
+    for sc, tmpc in records(Path(path), "tmpc").items():
+        g = base[sc]
+        seeds = sorted(set(tmpc) & set(g))
+        gs, ts = summary(g, seeds), summary(tmpc, seeds)
+        diff = [tmpc[k]["duration_s"] - g[k]["duration_s"] for k in seeds
+                if tmpc[k]["duration_s"] and g[k]["duration_s"]]
+        met = ts[0] >= gs[0] and ts[2] <= gs[2]
+        print(f"| {sc} | {len(seeds)} | {gs[0]} / {gs[1]} / {gs[2]:.2f} | {ts[0]} / {ts[1]} / "
+              f"{ts[2]:.2f} | {np.median(diff):+.2f} / {np.mean(diff):+.3f} | {gs[3]:.3f} / "
+              f"{ts[3]:.3f} | {'yes' if met else 'no'} |")
