@@ -8,8 +8,8 @@ interface as `Mpcc`, so the MPCC node runs either.
   (services/mpcc/selection.py), plus with `tmpc.unguided` one MPCC without guidance (LMPCC on the
   reference path). Each is an `Mpcc` built once and reused (its warm start, its guidance ID).
 - Selection: among the feasible plans (status 'ok'; 'escape' only when no plan is 'ok') the
-  lowest objective wins (`tmpc.objective`, default 'guidance': the guided plans by the guidance's J_select, the
-  unguided one as their fallback, services/mpcc/selection.py); the
+  lowest objective wins (`tmpc.objective`, default 'guidance': the guided plans by the
+  guidance's J_select, the unguided one as their fallback, services/mpcc/selection.py); the
   planner that follows the previously selected class (guidance trajectory ID, or the unguided
   one) has its objective multiplied by `tmpc.consistency_factor` (default 0.75). The selected
   plan's `guidance_id` is what the guidance planner's consistency sees next

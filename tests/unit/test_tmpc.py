@@ -70,12 +70,12 @@ def test_guidance_objective_prefers_a_feasible_guided_plan_over_a_cheaper_unguid
     assert select_guided_first(_cands((3, 1.0, False), (UNGUIDED_CLASS, 2.0, False)), 3, 0.75) is None
 
 
-
 def test_a_clear_plan_beats_an_escape_of_a_better_ranked_class():
     """An 'escape' (feasible, but the robot already inside a pedestrian's margin) is sent only
     when no candidate's plan is clear, whatever its objective or the consistency factor."""
     def cands(*specs):   # (class, objective, clear)
-        return [Candidate(i, cls, True, obj, clear=clear) for i, (cls, obj, clear) in enumerate(specs)]
+        return [Candidate(i, cls, True, obj, clear=clear)
+                for i, (cls, obj, clear) in enumerate(specs)]
 
     c = cands((3, 5.0, False), (5, 8.0, True), (UNGUIDED_CLASS, 2.0, True))
     assert select_guided_first(c, 3, 0.75).cls == 3                        # ranked together
@@ -88,6 +88,7 @@ def test_a_clear_plan_beats_an_escape_of_a_better_ranked_class():
     assert select_clear_first(c, 3, 0.75, select_guided_first).cls == 3    # 3.75 < 4
     assert select_clear_first(c, None, 0.75).cls == 5
     assert select_clear_first([], None, 0.75) is None
+
 
 def test_guidance_objective_is_the_j_select_of_the_class_followed():
     from types import SimpleNamespace
