@@ -301,7 +301,7 @@ def _launch(plan, scenario, args, world, stop: threading.Event, log_dir: Path,
                               world=args.world, certs=certs)
     group = ServiceGroup(specs, namespace, log_dir)
     with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
-                        namespace, HARNESS_IDENTITIES, group.listen_endpoints()) as link:
+                        namespace, HARNESS_IDENTITIES) as link:
         try:
             group.start()
             res = measure(group, link, scenario, args.seed, trials=args.trials,

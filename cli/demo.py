@@ -296,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         # this process is the world: the detections, and the path the bridge leaves to it
         with harness_client(group.client_options(listen=(me,), identity=HARNESS_IDENTITIES[0]),
-                            namespace, HARNESS_IDENTITIES, group.listen_endpoints()) as link:
+                            namespace, HARNESS_IDENTITIES) as link:
             recorder = _record_loop(link, namespace, args, say)
             try:
                 group.start()

@@ -15,7 +15,8 @@ import sys
 from common import keys, registry
 from common.config import ConfigError, WorldConfig, load_yaml, parse_pairs
 from common.placement import LOCAL_PLACEMENT, Placement, load_placement
-from common.runtime.session import SessionOptions, add_zenoh_arguments, identity_from_args
+from common.runtime.session import (CONNECT_RETRY, SessionOptions, add_zenoh_arguments,
+                                    identity_from_args)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -70,7 +71,12 @@ def resolve(args: argparse.Namespace) -> dict:
             listen=tuple(args.listen or svc.listen),
             config_file=args.zenoh_config or placement.resolve(placement.zenoh_config),
             lease_ms=args.lease_ms or placement.lease_for(args.name),
-            identity=identity, namespace=namespace)
+            identity=identity, namespace=namespace,
+            # a placement's services dial one way (Placement.connect_for), so one started
+            # before the one it dials links when its retry comes round: every 0.25-0.5 s, as
+            # deploy/zenoh/split-peer.json5 (Zenoh's default grows to 4 s)
+            extra={} if args.zenoh_config or placement.zenoh_config
+            else {"connect/retry": CONNECT_RETRY})
     else:
         opts = dataclasses.replace(SessionOptions.from_args(args), identity=identity)
     if identity is not None:

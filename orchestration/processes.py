@@ -116,9 +116,7 @@ def loopback_mesh(names: Iterable[str], *, host: str = "127.0.0.1",
                   extra_connect: tuple[str, ...] = (),
                   certs: str | None = None) -> list[ServiceSpec]:
     """Specs of services on one host: each listens on its own free port (or `ports[name]`) and
-    connects to those of the services named before it, a full mesh of peers with no router,
-    each pair dialled from one side (see `common.placement.Placement.connect_for`). Dicts are
-    keyed by name.
+    connects to every other's, a full mesh of peers with no router. Dicts are keyed by name.
 
     `extra_connect` are endpoints every service also connects to: the orchestrating process's
     own listen endpoint (see `ServiceGroup.client_options`), so that whichever side starts
@@ -133,11 +131,11 @@ def loopback_mesh(names: Iterable[str], *, host: str = "127.0.0.1",
     rates_hz, configs = rates_hz or {}, configs or {}
     options, factories = options or {}, factories or {}
     return [ServiceSpec(name=n, listen=(listen[n],),
-                        connect=tuple(listen[o] for o in names[:i]) + tuple(extra_connect),
+                        connect=tuple(listen[o] for o in names if o != n) + tuple(extra_connect),
                         rate_hz=rates_hz.get(n), config=configs.get(n), world=world,
                         options=dict(options.get(n, {})), factory=factories.get(n),
                         lease_ms=lease_ms, certs=certs)
-            for i, n in enumerate(names)]
+            for n in names]
 
 
 def loopback_plan(names: Iterable[str], host: str = "127.0.0.1",
@@ -300,17 +298,13 @@ class ServiceGroup:
 
     def client_options(self, listen: tuple[str, ...] = (), lease_ms: int = 1000,
                        identity: str = OBSERVER) -> SessionOptions:
-        """Session options of an orchestrating process: listen on `listen` (the `extra_connect`
-        the services were given, if any) and connect to every service that does not dial it
-        there (one dial per pair: `loopback_mesh`); with services that have certificates, TLS
-        proving `identity`."""
+        """Session options of an orchestrating process: connect to every service and listen on
+        `listen` (the `extra_connect` the services were given, if any); with services that
+        have certificates, TLS proving `identity`."""
         from common.runtime.session import SessionOptions   # zenoh: only for a session
 
         certs = next((s.certs for s in self.specs.values() if s.certs is not None), None)
-        mine = set(listen)
-        connect = tuple(dict.fromkeys(ep for s in self.specs.values() if not mine & set(s.connect)
-                                      for ep in s.listen))
-        return SessionOptions(mode="peer", connect=connect, listen=tuple(listen),
+        return SessionOptions(mode="peer", connect=self.listen_endpoints(), listen=tuple(listen),
                               lease_ms=lease_ms, namespace=self.namespace,
                               identity=Identity(certs, identity) if certs is not None else None)
 

@@ -180,19 +180,15 @@ class RoleClient:
     bridge leaves to it): `publisher(key)` goes through the first identity the access rules let
     put on the key, everything else through the first identity. The interface of `Client`."""
 
-    def __init__(self, opts: SessionOptions, namespace: str, identities: tuple[str, ...],
-                 others_connect: tuple[str, ...] | None = None):
+    def __init__(self, opts: SessionOptions, namespace: str, identities: tuple[str, ...]):
         self.namespace = namespace
         self._clients: dict[str, Client] = {}
         try:
             for i, name in enumerate(identities):
-                # only the first listens: the services connect to that endpoint, and the others
-                # dial them (`others_connect`, default the first's `connect`)
-                later = dict(listen=(), connect=opts.connect if others_connect is None
-                             else tuple(others_connect))
+                # only the first listens: the services connect to that endpoint
                 one = dataclasses.replace(opts, identity=dataclasses.replace(opts.identity,
                                                                              name=name),
-                                          **({} if i == 0 else later))
+                                          listen=opts.listen if i == 0 else ())
                 self._clients[name] = Client(one, namespace)
         except BaseException:
             self.close()
@@ -231,11 +227,10 @@ class RoleClient:
             client.close()
 
 
-def harness_client(opts: SessionOptions, namespace: str, identities: tuple[str, ...],
-                   others_connect: tuple[str, ...] | None = None) -> Client | RoleClient:
+def harness_client(opts: SessionOptions, namespace: str,
+                   identities: tuple[str, ...]) -> Client | RoleClient:
     """The session(s) of a harness that publishes as `identities`: one plain Client for a plain
-    session, a RoleClient for a secure one (its sessions after the first, which listen on
-    nothing, dial `others_connect`: the services, when they dial the first)."""
+    session, a RoleClient for a secure one."""
     if opts.identity is None:
         return Client(opts, namespace)
-    return RoleClient(opts, namespace, identities, others_connect)
+    return RoleClient(opts, namespace, identities)

@@ -138,10 +138,6 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     if opts.config_file is None:
         # multicast scouting is unreliable in containers and would reach beyond loopback
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(opts.multicast))
-        # each pair of peers is dialled from one side only (common.placement), so a peer that
-        # started before the one it dials links when its retry comes round: retry every 0.25 s
-        # growing to 0.5 s, as deploy/zenoh/split-peer.json5 (Zenoh's default grows to 4 s)
-        cfg.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     if opts.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
     if opts.listen:

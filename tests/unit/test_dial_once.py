@@ -1,12 +1,11 @@
 """One dial per pair of peers. With both sides of a pair dialling each other, a process frozen
 past its lease (SIGSTOP) took the other's new link into its stale session on resuming, and the
 trajectories it published never reached the MPCC again while both sides reported the link up
-(Zenoh issue #2806; docs/faults.md, "Guidance frozen"). Every way gmpcc wires peers must dial
-each pair from one side only."""
+(Zenoh issue #2806; docs/faults.md, "Guidance frozen"). Every deployed placement must dial each
+pair of services from one side only."""
 from itertools import combinations
 
 from common.placement import DEPLOY_DIR, load_placement
-from orchestration.processes import ServiceGroup, loopback_plan
 
 
 def _dials(connect: dict[str, tuple], listen: dict[str, tuple]) -> dict[frozenset, int]:
@@ -14,17 +13,6 @@ def _dials(connect: dict[str, tuple], listen: dict[str, tuple]) -> dict[frozense
     return {frozenset((a, b)): int(bool(set(connect[a]) & set(listen[b])))
             + int(bool(set(connect[b]) & set(listen[a])))
             for a, b in combinations(connect, 2)}
-
-
-def test_a_loopback_mesh_and_its_orchestrator_dial_each_pair_once(tmp_path):
-    specs, me = loopback_plan(["robot_bridge", "predictor", "guidance", "mpcc"])
-    group = ServiceGroup(specs, "t", tmp_path)
-    observer = group.client_options(listen=(me,))
-    connect = {s.name: s.connect for s in specs} | {"me": observer.connect}
-    listen = {s.name: s.listen for s in specs} | {"me": (me,)}
-    assert set(_dials(connect, listen).values()) == {1}
-    # an observer that listens on nothing dials every service
-    assert set(group.client_options().connect) == {s.listen[0] for s in specs}
 
 
 def test_every_deployed_placement_pair_dials_each_pair_once():
