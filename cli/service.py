@@ -65,18 +65,18 @@ def resolve(args: argparse.Namespace) -> dict:
     identity = identity_from_args(args, default=name)
     if placement is not None:
         placement.check_certs(args.certs)
+        zenoh_file = args.zenoh_config or placement.resolve(placement.zenoh_config)
         opts = SessionOptions(
             mode=args.mode or placement.mode,
             connect=tuple(args.connect or placement.connect_for(args.name)),
             listen=tuple(args.listen or svc.listen),
-            config_file=args.zenoh_config or placement.resolve(placement.zenoh_config),
+            config_file=zenoh_file,
             lease_ms=args.lease_ms or placement.lease_for(args.name),
             identity=identity, namespace=namespace,
             # a placement's services dial one way (Placement.connect_for), so one started
             # before the one it dials links when its retry comes round: every 0.25-0.5 s, as
             # deploy/zenoh/split-peer.json5 (Zenoh's default grows to 4 s)
-            extra={} if args.zenoh_config or placement.zenoh_config
-            else {"connect/retry": CONNECT_RETRY})
+            extra={} if zenoh_file else {"connect/retry": CONNECT_RETRY})
     else:
         opts = dataclasses.replace(SessionOptions.from_args(args), identity=identity)
     if identity is not None:

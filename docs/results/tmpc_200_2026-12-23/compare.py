@@ -1,13 +1,16 @@
 """tmpc against Guidance-MPCC, seed by seed, from bench JSONs (docs/tmpc.md, "2026-12-23").
 
-usage: python3 docs/results/tmpc_200_2026-12-23/compare.py TMPC_JSON...
-The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": a
-success without a severe collision (deeper than 0.05 m) and without touching a static obstacle."""
+usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/compare.py TMPC_JSON...
+The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": as
+the bench's `safe_runs` (sim/metrics.py), a success without a severe collision and without
+touching a static obstacle."""
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from sim.metrics import SEVERE_INTRUSION_M, SUCCESS
 
 RESULTS = Path(__file__).resolve().parent.parent
 BASELINES = ("table2_guidance_2026-12-23.json", "corridor_4_8_12_guidance_2026-12-23.json",
@@ -21,11 +24,12 @@ def records(path: Path, method: str) -> dict:
 
 def safe(r: dict) -> bool:
     clearance = r["min_clearance_m"] if r["min_clearance_m"] is not None else np.inf
-    return r["outcome"] == "success" and clearance >= -0.05 and not r["obstacle_collision"]
+    return (r["outcome"] == SUCCESS and clearance >= -SEVERE_INTRUSION_M
+            and not r["obstacle_collision"])
 
 
 def summary(runs: dict, seeds: list) -> tuple:
-    durations = [runs[k]["duration_s"] for k in seeds if runs[k]["outcome"] == "success"]
+    durations = [runs[k]["duration_s"] for k in seeds if runs[k]["outcome"] == SUCCESS]
     return (sum(safe(runs[k]) for k in seeds), sum(runs[k]["collided"] for k in seeds),
             float(np.median(durations)), min(runs[k]["min_clearance_m"] for k in seeds))
 
