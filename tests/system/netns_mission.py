@@ -12,7 +12,10 @@ would), because the test process itself sits in the host's namespace and cannot 
   and every --path-period-s (the same id: the bridge answers a repeat and changes nothing; the
   bridge republishes the path, so a restarted planner gets it again), and from t0 the
   scenario's pedestrians as detections (`PedestrianSet.detect(t - t0)`, ids given) at
-  --detect-rate-hz. The robot bridge holds the robot at rest until the mission arrives, so the
+  --detect-rate-hz. Before each detection the pedestrians are stepped to t - t0 with the robot's
+  last received state (`peds.step`, as `orchestration.mission` does for `gmpcc demo`): the
+  social-force pedestrians of the corridors react to the robot; constant-velocity ones ignore
+  it. The robot bridge holds the robot at rest until the mission arrives, so the
   robot cannot drive before the pedestrians walk;
 - it records one JSON object per line on stdout, with this process's receive time `rx` (wall
   clock: on one machine the same clock every service stamps with):
@@ -25,6 +28,8 @@ would), because the test process itself sits in the host's namespace and cannot 
                                      speed at the horizon's end; gs: stamp of the guidance held)
   {"k": "guid", "t", "n", "sel"}     guidance/trajectories (count, selected index)
   {"k": "pred", "t", "n"}            peds/predictions (count)
+  {"k": "peds", "t", "xy"}           the true pedestrian positions [m] at run time t (each
+                                     detection slot): what the test's judge checks against
   {"k": "diag", "svc", "t", "pid", "extra", "inputs"}  diag/<svc>
 
 Stops on SIGTERM/SIGINT or after --duration-s, closing its sessions.
@@ -100,8 +105,17 @@ def main(argv=None) -> int:
         diag_from: set[str] = set()            # services whose diagnostics reached us
         inputs_ok: dict[str, bool] = {}
         t0 = next_det = next_path = None
+        robot_xy = robot_vel = None            # the last robot/state, for reacting pedestrians
         while not stop.is_set() and time.monotonic() - started < args.duration_s:
             now = time.time()
+            for msg in inboxes["state"].take():
+                _record(out, "state", now, t=msg.stamp_s, x=msg.x_m, y=msg.y_m,
+                        h=msg.heading_rad, v=msg.v_mps, w=msg.omega_radps,
+                        wd=msg.watchdog_braking)
+                seen.add("state")
+                robot_xy = np.array([msg.x_m, msg.y_m])
+                robot_vel = msg.v_mps * np.array([np.cos(msg.heading_rad),
+                                                  np.sin(msg.heading_rad)])
             for key, is_alive, rx in watch.changes():
                 svc = key[len(alive_prefix):] if key.startswith(alive_prefix) else key
                 (alive.add if is_alive else alive.discard)(svc)
@@ -114,17 +128,15 @@ def main(argv=None) -> int:
                 mission = scenario.mission(world.v_ref_mps, t0, f"{scenario.name}-{t0:.3f}")
                 _record(out, "t0", now, t0=t0)
             if next_det is not None and now >= next_det:
+                peds.step(now - t0, robot_xy, robot_vel)
+                _record(out, "peds", now, t=now - t0,
+                        xy=np.round(peds.positions(now - t0), 6).tolist())
                 publish_det(m.PedestrianDetections(stamp_s=now, ids=ids,
                                                    positions_m=peds.detect(now - t0)))
                 next_det = max(next_det + 1.0 / args.detect_rate_hz, now)
             if next_path is not None and now >= next_path:
                 publish_mission(mission)
                 next_path = max(next_path + args.path_period_s, now)
-            for msg in inboxes["state"].take():
-                _record(out, "state", now, t=msg.stamp_s, x=msg.x_m, y=msg.y_m,
-                        h=msg.heading_rad, v=msg.v_mps, w=msg.omega_radps,
-                        wd=msg.watchdog_braking)
-                seen.add("state")
             for msg in inboxes["cmd"].take():
                 _record(out, "cmd", now, t=msg.stamp_s, v=msg.v_mps, a=msg.accel_mps2,
                         st=msg.status, seq=msg.seq)

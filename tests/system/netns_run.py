@@ -165,7 +165,7 @@ def _is_relay(pid: int) -> bool:
 class RunLog:
     """The mission's JSON lines, read incrementally; records by kind, in arrival order."""
 
-    KINDS = ("alive", "ready", "t0", "state", "cmd", "plan", "guid", "pred", "diag")
+    KINDS = ("alive", "ready", "t0", "state", "cmd", "plan", "guid", "pred", "diag", "peds")
 
     def __init__(self, path: Path):
         self.path = path
@@ -201,6 +201,35 @@ class RunLog:
 
     def after(self, kind: str, t_s: float, key: str = "t") -> list[dict]:
         return [r for r in self.by_kind[kind] if r[key] > t_s]
+
+
+class RecordedPedestrians:
+    """The true pedestrian positions the mission process stepped and recorded (its "peds"
+    lines: run time t [s], positions [m]), for the judge: linear in time between records, the
+    first before the first record, extrapolated at the last records' velocity after the last.
+
+    The scenario's own `PedestrianSet` cannot stand in for them: social-force pedestrians move
+    only when stepped with the robot's state, which only the mission process saw."""
+
+    def __init__(self, records: list[dict]):
+        self.times_s = np.array([r["t"] for r in records], dtype=float)
+        self.positions_m = np.array([r["xy"] for r in records], dtype=float).reshape(
+            len(records), -1, 2)
+
+    @property
+    def count(self) -> int:
+        return int(self.positions_m.shape[1])
+
+    def positions(self, t_s: float) -> np.ndarray:
+        t, times, xy = float(t_s), self.times_s, self.positions_m
+        if times.size == 1 or t <= times[0]:
+            return xy[0].copy()
+        if t >= times[-1]:
+            v = (xy[-1] - xy[-2]) / max(times[-1] - times[-2], 1e-9)
+            return xy[-1] + v * (t - times[-1])
+        i = int(np.searchsorted(times, t, side="right"))   # times[i - 1] <= t < times[i]
+        a = (t - times[i - 1]) / (times[i] - times[i - 1])
+        return (1.0 - a) * xy[i - 1] + a * xy[i]
 
 
 @dataclass(frozen=True)
@@ -266,7 +295,10 @@ class SplitRun:
         self.group = ServiceGroup(specs, self.ns, self.log_dir)
         self.mission: subprocess.Popen | None = None
         self.log = RunLog(self.log_dir / f"mission-{tag}.jsonl")
-        self.path_end_x_m = float(self.scenario.waypoints_m[-1, 0])
+        # success: past the path's end, or past the scenario's success_x_m (the corridors)
+        self.path_end_x_m = float(self.scenario.waypoints_m[-1, 0] if self.scenario.success_x_m
+                                  is None else min(self.scenario.success_x_m,
+                                                   self.scenario.waypoints_m[-1, 0]))
 
     # --- processes ----------------------------------------------------------------------------
     @property
@@ -375,14 +407,19 @@ class SplitRun:
         return s["x"] if s else 0.0
 
     def finished(self) -> bool:
-        """The robot is past the end of the reference path (EXPERIMENTS.md: success)."""
+        """The robot is past the end of the reference path or the scenario's success_x_m
+        (EXPERIMENTS.md: success)."""
         return self.robot_x() > self.path_end_x_m
 
     def observer(self) -> RunObserver:
         """The run judged so far (sim.judge.RunObserver: success, collisions, clearance at every
-        state and in between, against the true pedestrians at t - t0)."""
-        obs = RunObserver(self.peds, self.scenario.waypoints_m, self.log.t0,
-                          self.scenario.time_limit_s, self.world)
+        state and in between, against the true pedestrians at t - t0 as the mission process
+        stepped and recorded them)."""
+        peds = RecordedPedestrians(self.log["peds"]) if self.log["peds"] else self.peds
+        obs = RunObserver(peds, self.scenario.waypoints_m, self.log.t0,
+                          self.scenario.time_limit_s, self.world,
+                          obstacles=self.scenario.static_obstacles,
+                          success_x_m=self.scenario.success_x_m)
         for s in self.log["state"]:
             obs.add_state(RobotState(stamp_s=s["t"], x_m=s["x"], y_m=s["y"],
                                      heading_rad=s["h"], v_mps=s["v"], omega_radps=s["w"]))
