@@ -3,12 +3,15 @@
 usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/compare.py TMPC_JSON...
 The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": as
 the bench's `safe_runs` (sim/metrics.py), a success without a severe collision and without
-touching a static obstacle."""
+touching a static obstacle. "Faster / slower": seeds where tmpc's task took at least 0.005 s
+less / more (both succeeded), with the two-sided sign test's p over those seeds: a p well above
+0.05 says the two medians are not told apart by these runs."""
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest
 
 from sim.metrics import SEVERE_INTRUSION_M, SUCCESS
 
@@ -37,10 +40,10 @@ def summary(runs: dict, seeds: list) -> tuple:
 base = {}
 for name in BASELINES:
     base.update(records(RESULTS / name, "guidance"))
-print("| scenario | runs | Guidance-MPCC safe / collision runs / median [s] | tmpc safe / collision "
-      "runs / median [s] | paired duration difference, median / mean [s] | worst clearance "
-      "G / T [m] | tmpc at least as safe, no longer |")
-print("|---|---|---|---|---|---|---|")
+print("| scenario (file) | runs | Guidance-MPCC safe / collision runs / median [s] | tmpc safe / collision "
+      "runs / median [s] | paired duration difference, median / mean [s] | faster / slower "
+      "seeds (sign test p) | worst clearance G / T [m] | tmpc at least as safe, no longer |")
+print("|---|---|---|---|---|---|---|---|")
 for path in sys.argv[1:]:
     for sc, tmpc in records(Path(path), "tmpc").items():
         g = base[sc]
@@ -49,6 +52,12 @@ for path in sys.argv[1:]:
         diff = [tmpc[k]["duration_s"] - g[k]["duration_s"] for k in seeds
                 if tmpc[k]["duration_s"] and g[k]["duration_s"]]
         met = ts[0] >= gs[0] and ts[2] <= gs[2]
-        print(f"| {sc} | {len(seeds)} | {gs[0]} / {gs[1]} / {gs[2]:.2f} | {ts[0]} / {ts[1]} / "
-              f"{ts[2]:.2f} | {np.median(diff):+.2f} / {np.mean(diff):+.3f} | {gs[3]:.3f} / "
+        both = [tmpc[k]["duration_s"] - g[k]["duration_s"] for k in seeds
+                if tmpc[k]["outcome"] == SUCCESS and g[k]["outcome"] == SUCCESS]
+        faster = sum(d < -0.005 for d in both)
+        slower = sum(d > 0.005 for d in both)
+        p = binomtest(faster, faster + slower).pvalue if faster + slower else 1.0
+        print(f"| {sc} ({Path(path).stem}) | {len(seeds)} | {gs[0]} / {gs[1]} / {gs[2]:.2f} | {ts[0]} / {ts[1]} / "
+              f"{ts[2]:.2f} | {np.median(diff):+.2f} / {np.mean(diff):+.3f} | {faster} / {slower} "
+              f"({p:.2f}) | {gs[3]:.3f} / "
               f"{ts[3]:.3f} | {'yes' if met else 'no'} |")
