@@ -135,8 +135,13 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
                 except AssertionError as e:
                     last = [(round(s.x_m, 2), round(s.y_m, 2), round(s.heading_rad, 2), s.v_mps,
                              s.safety_reason) for s in states[-3:]]
-                    raise AssertionError(f"{e}; last states (x, y, heading, v, reason): "
-                                         f"{last}") from None
+                    # a stale last state tells a subscription that stopped from a robot that did
+                    age = f"{time.time() - states[-1].stamp_s:.2f} s" if states else "-"
+                    turn = [s for s in states if s.stamp_s >= t_start]
+                    raise AssertionError(
+                        f"{e}; last states (x, y, heading, v, reason): {last}, the last one "
+                        f"{age} old; {len(turn)} states since the phase started, reasons "
+                        f"{sorted({s.safety_reason for s in turn})}") from None
                 group.stop([name])
                 stopped.append(name)
             wait_until(lambda: source("detections" if kill_predictor else "predictions"), 5.0,
