@@ -91,6 +91,9 @@ class GuidanceConfig:
     goal_lateral_step_m: float = bounded(0.1, 0.01, 10.0)  # projection search to a free goal
     horizon_reductions: int = bounded(2, 0, 20)        # retries with a shorter horizon
     horizon_reduction_factor: float = bounded(0.6, 0.1, 0.95)
+    # beyond a shortened horizon: the spline's own straight continuation at its end velocity, or
+    # on along the reference path (core.along_path_beyond; docs/worlds.md, "Known problem")
+    beyond_horizon: str = choice("straight", ("straight", "along_path"))
     adaptive_horizon: bool = True                        # start one level above the last one used
     multi_goal: bool = True                             # goal row across the road (beyond the paper)
     goal_count: int = bounded(5, 1, 51)                 # goals in the row (multi_goal)

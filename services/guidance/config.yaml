@@ -29,6 +29,7 @@ clearance_growth_max_m: 0.15 # [m] cap of that growth
 goal_lateral_step_m: 0.1     # [m] step of the search for the nearest collision-free goal
 horizon_reductions: 2        # retries with a shorter horizon when no goal or no path is found
 horizon_reduction_factor: 0.6  # [-] horizon multiplier per retry
+beyond_horizon: straight     # after a retry: straight (the spline's end velocity) | along_path (docs/worlds.md, "Known problem")
 adaptive_horizon: true       # begin one reduction level above the previous iteration's (grows back)
 multi_goal: true             # goal row across the road (beyond the paper; README.md in this folder, effect with the margin below: docs/results/README.md)
 goal_count: 5                # [goals] goals in the row

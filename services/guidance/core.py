@@ -280,6 +280,8 @@ class GuidancePlanner:
             control_initial = np.stack([pr.qbar for pr in problems])
             control = solve_points_batch(problems)
             pos, vel, _ = self._sampler(knots, out_times).sample(control, v0)
+            if cfg.beyond_horizon == "along_path":
+                pos, vel = along_path_beyond(pos, vel, out_times, horizon, polyline, lateral_max)
         ms["smoothing"] = _lap(t)
 
         # ---- IDs (propagation) and selection
@@ -457,3 +459,31 @@ def _clip_path(xyt: np.ndarray, t_end_s: float) -> np.ndarray:
 
 def _lap(t0: float) -> float:
     return (time.perf_counter() - t0) * 1e3
+
+
+def along_path_beyond(pos_m: np.ndarray, vel_mps: np.ndarray, times_s: np.ndarray, horizon_s: float,
+                      path: Polyline, lateral_max_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectories (M, K, 2) beyond the planned horizon (a shortened one: `horizon_reductions`)
+    continued along the reference path: from the last sample within the horizon, at its speed
+    [m/s], at its lateral offset from the path clamped to +-lateral_max_m. Why: the spline's own
+    continuation is a straight line at its end velocity, which after a lane change led through
+    the corridor's wall (docs/worlds.md)."""
+    beyond = np.nonzero(times_s > horizon_s + 1e-9)[0]
+    if beyond.size == 0 or beyond[0] == 0:
+        return pos_m, vel_mps
+    k_end = beyond[0] - 1
+    pos, vel = pos_m.copy(), vel_mps.copy()
+    dt_beyond = times_s[beyond] - times_s[k_end]
+    for m in range(pos.shape[0]):
+        s_end = path.project(pos[m, k_end])
+        tangent = path.tangent(s_end)
+        normal = np.array([-tangent[1], tangent[0]])
+        offset = float(np.clip(np.dot(pos[m, k_end] - path.point(s_end), normal),
+                               -lateral_max_m, lateral_max_m))
+        speed = float(np.linalg.norm(vel[m, k_end]))
+        s = s_end + speed * dt_beyond
+        tangents = path.tangent(s)
+        normals = np.stack([-tangents[:, 1], tangents[:, 0]], axis=1)
+        pos[m, beyond] = path.point(s) + offset * normals
+        vel[m, beyond] = speed * tangents
+    return pos, vel

@@ -329,3 +329,33 @@ def test_a_pillar_on_the_centre_line_gives_one_trajectory_on_each_side_and_none_
     plain = GuidancePlanner(load_config(seed=0), WorldConfig()).step(
         RobotState(0.0, 0.0, 0.0, 0.0, 2.0), None, PATH, 0.0).trajectories
     assert plain.count == 1 and np.abs(plain.positions_m[0, :, 1]).max() < 0.3
+
+
+def test_beyond_a_reduced_horizon_along_the_path_when_configured():
+    """A wall of pedestrians across the road at x = 12 m at t = 6 s: the horizon is reduced.
+    Within it both settings publish the same trajectories; beyond it, `straight` goes on at the
+    spline's end velocity, `along_path` along the path (here the x axis) at the trajectory's
+    speed, on the road."""
+    ys = np.linspace(-3.0, 3.0, 11)
+    wall = np.repeat(np.column_stack([np.full(11, 12.0), ys])[:, None], 121, axis=1)
+    pred = PedestrianPredictions(0.0, 0.05, 0.3, np.arange(11), wall, np.zeros((11, 2)),
+                                 np.zeros((11, 121, 2, 2)))
+    start = RobotState(0.0, 0.0, 0.0, 0.3, 1.5)     # heading 0.3 rad off the path
+    out = {}
+    for beyond in ("straight", "along_path"):
+        res = GuidancePlanner(load_config(seed=1, beyond_horizon=beyond), WorldConfig()).step(
+            start, pred, PATH, 0.0)
+        assert res.stats["horizon_s"] < 6.0 and res.trajectories.count >= 1
+        out[beyond] = (res.trajectories, res.stats["horizon_s"])
+    (straight, horizon_s), (along, _) = out["straight"], out["along_path"]
+    k_end = int(np.floor(horizon_s / straight.dt_s + 1e-9))
+    np.testing.assert_allclose(along.positions_m[:, :k_end + 1], straight.positions_m[:, :k_end + 1])
+    lateral_max_m = 0.5 * PATH.road_width_m - WorldConfig().robot.radius_m
+    assert np.all(np.abs(along.positions_m[:, k_end + 1:, 1]) <= lateral_max_m + 1e-9)
+    assert np.allclose(along.velocities_mps[:, k_end + 1:, 1], 0.0)
+    speed_end = np.linalg.norm(straight.velocities_mps[:, k_end], axis=1)
+    np.testing.assert_allclose(along.velocities_mps[:, k_end + 1:, 0],
+                               np.repeat(speed_end[:, None], 120 - k_end, axis=1), atol=1e-9)
+    # straight on: constant end velocity, not along the path
+    np.testing.assert_allclose(straight.velocities_mps[:, -1], straight.velocities_mps[:, k_end + 1],
+                               atol=1e-9)

@@ -111,3 +111,28 @@ def test_selection_cost_terms_and_consistency():
     acc1 = np.zeros((1, 20, 2)); acc1[0, 2] = [1.0, 0.0]
     c = selection_costs(straight, vel * 0.5, acc1, 2.0, np.array([7]), 7, cfg)
     assert c[0] == pytest.approx(12.0 + 100 * 20 * 1.0 + 100 * 0.95 ** 2)
+
+
+def test_beyond_a_shortened_horizon_the_trajectory_goes_on_along_the_path():
+    """A lane change planned over 2 s of a 6 s horizon: the spline's own continuation (its end
+    velocity, straight) would cross the road's edge; continued along the path it keeps its
+    clamped lateral offset and its speed."""
+    from common.geometry import Polyline
+    from services.guidance.core import along_path_beyond
+
+    times = np.arange(121) * 0.05
+    horizon = 2.0
+    inside = times <= horizon
+    pos = np.zeros((1, 121, 2))
+    vel = np.zeros((1, 121, 2))
+    pos[0, :, 0] = 2.0 * times
+    pos[0, :, 1] = -1.5 * times          # heading for the edge at 45 deg, 2.5 m/s
+    vel[0, :] = [2.0, -1.5]
+    path = Polyline(np.array([[0.0, 0.0], [50.0, 0.0]]))
+    out_pos, out_vel = along_path_beyond(pos, vel, times, horizon, path, lateral_max_m=3.0)
+    np.testing.assert_allclose(out_pos[0, inside], pos[0, inside])
+    assert pos[0, -1, 1] < -8.0                              # straight on: far beyond the edge
+    assert np.all(np.abs(out_pos[0, :, 1]) <= 3.0 + 1e-9)   # along the path: on the road
+    np.testing.assert_allclose(out_pos[0, ~inside, 1], -3.0)
+    np.testing.assert_allclose(out_vel[0, ~inside], [[2.5, 0.0]] * int((~inside).sum()))
+    assert np.all(np.diff(out_pos[0, :, 0]) > 0)

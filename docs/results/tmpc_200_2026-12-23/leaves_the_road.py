@@ -2,7 +2,8 @@
 scenarios' roads run along the x axis) in lockstep runs, and how far ahead it first does
 (docs/worlds.md, "Known problem").
 
-usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/leaves_the_road.py SCENARIO METHOD SEED0 N"""
+usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/leaves_the_road.py SCENARIO METHOD SEED0 N [GUIDANCE_YAML]
+GUIDANCE_YAML: a guidance config file (e.g. one with `beyond_horizon: along_path`)."""
 import sys
 
 import numpy as np
@@ -11,12 +12,14 @@ from sim.lockstep import SimOptions, run_once
 from sim.scenarios import load_scenario
 
 scenario_name, method, seed0, n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+config_paths = {"guidance": sys.argv[5]} if len(sys.argv) > 5 else None
 scenario = load_scenario(scenario_name)
 half_width_m = 0.5 * scenario.road_width_m
 selected = outside = 0
 first_outside_s = []
 for seed in range(seed0, seed0 + n):
-    result, sim = run_once(scenario, method, seed, options=SimOptions(record_stride=1))
+    result, sim = run_once(scenario, method, seed, options=SimOptions(record_stride=1),
+                           config_paths=config_paths)
     sim.close()
     for _stamp_s, g in result.guidance:
         if g.selected < 0:
