@@ -214,7 +214,7 @@ class RecordedPedestrians:
     def __init__(self, records: list[dict]):
         self.times_s = np.array([r["t"] for r in records], dtype=float)
         self.positions_m = np.array([r["xy"] for r in records], dtype=float).reshape(
-            len(records), -1, 2)
+            len(records), len(records[0]["xy"]), 2)   # no pedestrians: (n, 0, 2)
 
     @property
     def count(self) -> int:
