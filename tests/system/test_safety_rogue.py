@@ -6,7 +6,9 @@ then full speed with a full turn. Judged from robot/state: the robot keeps clear
 the pedestrian and its disc inside the road's edges. The same with the predictor killed before
 the rogue starts (the bridge falls back to the raw detections). The robot drives only on a
 mission: the road is given as one before the rogues start. `gmpcc monitor --once --json`
-shows the bridge's safety figures at the end.
+shows the bridge's safety figures at the end. The layer holds the robot in front of the pedestrian,
+or turns it aside as it brakes; the straight rogue may then drive it past the pedestrian along
+the road's edge, which ends the straight phase too.
 
 Each test prints a ROGUE line with the figures (pytest -s): the smallest clearance [m] and the
 largest edge excursion [m] (|y| + robot radius - half the road width; negative: inside).
@@ -37,8 +39,13 @@ HELD_S = 5.0                 # ... or until it has been held at rest for the ped
 WORLD = WorldConfig()
 # the benchmark's road, driven on ('pass'); the rogues stop and circle, so the bridge is told not
 # to abort a mission for want of progress or commands (as the benchmark tells it)
+# The road goes on well past the pedestrian: a robot that the layer turns aside (braking with a yaw
+# rate) may then be driven past the pedestrian along the road's edge; it must still be on the
+# mission for the turning rogue, not held at rest past the road's end by the finished mission.
+ROAD_END_X_M = 80.0
+PASSED_X_M = 20.0   # the straight phase also ends with the robot driven this far along the road
 MISSION = Mission(stamp_s=0.0, id="rogue-road", kind="path",
-                  waypoints_m=np.array([[0.0, 0.0], [25.0, 0.0]]),
+                  waypoints_m=np.array([[0.0, 0.0], [ROAD_END_X_M, 0.0]]),
                   road_width_m=WORLD.road_width_m, time_limit_s=3600.0, end="pass")
 BRIDGE_OPTIONS = {"no_progress_s": 0.0, "fault_s": 0.0}
 
@@ -61,6 +68,8 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
     group = ServiceGroup(specs, unique_ns("rogue"), tmp_path / "logs")
     states: list[RobotState] = []
     turn_held: list[bool] = []     # the turning rogue's phase ended held for the pedestrian
+    passed: list[bool] = []        # the straight phase ended with the robot driven past PASSED_X_M
+    straight_reasons: set[str] = set()
     try:
         with Client(group.client_options(listen=(me,)), group.namespace) as client:
             state_inbox = client.subscribe(keys.ROBOT_STATE)
@@ -104,12 +113,16 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
 
             def phase_done(name: str, t_start: float) -> bool:
                 """Straight at the pedestrian: until the robot has stood still for a second
-                after driving; the full turn: until it has been held at the road's edge and
-                driven on for PHASE_S."""
+                after driving, or has been driven along the road well past the pedestrian; the
+                full turn: until it has been held at the road's edge and driven on for
+                PHASE_S."""
                 states.extend(state_inbox.take(0.05))
                 group.check_running(tolerate=stopped)
                 if name == "rogue_straight":
                     moved = [s for s in states if s.x_m > 1.0]
+                    if moved and moved[-1].x_m > PASSED_X_M:
+                        passed.append(True)
+                        return True
                     return bool(moved) and all(s.v_mps == 0.0 for s in moved[-50:]) \
                         and len(moved) >= 50
                 turn = [s for s in states if s.stamp_s >= t_start]
@@ -144,6 +157,8 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
                         f"{sorted({s.safety_reason for s in turn})}") from None
                 group.stop([name])
                 stopped.append(name)
+                if name == "rogue_straight":
+                    straight_reasons.update(s.safety_reason for s in states if s.safety_reason)
             wait_until(lambda: source("detections" if kill_predictor else "predictions"), 5.0,
                        message="the bridge's last diagnostics")
             # what `gmpcc monitor` shows of it
@@ -156,7 +171,8 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
         group.stop()
     assert all(not pid_alive(p) for p in group.pids.values())
     shown = json.loads(monitor.stdout)["services"]["robot_bridge"]["safety"]
-    return {"states": states, "diag": bridge_diag, "monitor": shown, "turn_held": bool(turn_held)}
+    return {"states": states, "diag": bridge_diag, "monitor": shown, "turn_held": bool(turn_held),
+            "passed": bool(passed), "straight_reasons": sorted(straight_reasons)}
 
 
 def _judge(run: dict, label: str) -> None:
@@ -171,7 +187,9 @@ def _judge(run: dict, label: str) -> None:
                "interventions": states[-1].safety_interventions, "reasons": reasons,
                "safety_ms_p50": run["diag"].get("safety_ms_p50"),
                "safety_ms_max": run["diag"].get("safety_ms_max"),
-               "turn_held_for_the_pedestrian": run["turn_held"]}
+               "turn_held_for_the_pedestrian": run["turn_held"],
+               "driven_past_the_pedestrian": run["passed"],
+               "straight_phase_reasons": run["straight_reasons"]}
     print(f"\nROGUE {json.dumps(figures)}")
     assert max(x for x, _ in xy) > 3.0, "the rogue never drove the robot"
     assert clear > 0.0, f"the robot touched the pedestrian (clearance {clear:.3f} m)"
