@@ -1,0 +1,3 @@
+tmpc:
+  workers: 0
+  guided_planners: 1
