@@ -13,7 +13,10 @@ discs and convex polygons); it returns a `Decision`: the input to apply and why.
    for `commit_s` (a bridge tick, with room for a late one; longer by as much as the bridge's
    ticks have lately been late) and then followed by a way out:
    braking at `brake_accel_mps2` with the input's yaw rate, with none or with +-omega_max, or
-   steering at +-omega_max at the same speed. Obstacles move at their constant velocity.
+   steering at +-omega_max at the same speed. Obstacles move at their constant velocity; a
+   pedestrian estimated slower than `walking_speed_mps` counts twice, so moving and standing
+   (a standing pedestrian's estimated velocity is noise: carried over the horizon it would let
+   the robot brake to rest short of where the pedestrian was thought to be going).
 2. A rollout is clear when the robot's disc stays inside the geofence (the road: within half
    the road width of the reference path, its ends extended; or a configured polygon;
    `geofence_margin_m` inside), its disc stays `stop_margin_m` off every static obstacle and,
@@ -100,7 +103,8 @@ class SafetyConfig:
     geofence: str = choice("road", ("road", "polygon", "none"))
     geofence_polygon_m: list[tuple[float, float]] | None = None   # vertices [[x_m, y_m], ...]
     geofence_margin_m: float = bounded(0.002, 0.0, 5.0)   # disc kept this far inside [m]
-    # step 6: a pedestrian predicted slower than this is taken as standing [m/s]
+    # a pedestrian estimated slower than this counts also as standing (step 1), and as
+    # standing only in step 6 [m/s]
     walking_speed_mps: float = bounded(0.2, 0.0, 5.0)
     # numerical slack [m] of "no nearer" for something already within the margin
     tolerance_m: float = bounded(1e-3, 0.0, 0.1)
@@ -381,6 +385,13 @@ class SafetyLayer:
             keep = (np.all(np.abs(pos) < ABSURD_M, axis=1)
                     & np.all(np.abs(vel) < ABSURD_MPS, axis=1) & (np.abs(rad) < ABSURD_M))
         pos, vel, rad = pos[keep], vel[keep], np.maximum(rad[keep], 0.0)
+        # slower than walking_speed_mps: also standing (module docstring, step 1); a slow one
+        # may truly walk, so its estimate stays too
+        slow = np.flatnonzero(np.linalg.norm(vel, axis=1) < self.config.walking_speed_mps)
+        slow = slow[np.any(vel[slow] != 0.0, axis=1)]
+        pos, vel, rad = (np.concatenate([pos, pos[slow]]),
+                         np.concatenate([vel, np.zeros((slow.size, 2))]),
+                         np.concatenate([rad, rad[slow]]))
         # only those the robot can meet within the horizon (the cost stays with the few near)
         horizon_s, r = self.times_s[-1], self.robot
         reach = (r.v_max_mps + np.linalg.norm(vel, axis=1)) * horizon_s + r.radius_m + rad \

@@ -11,8 +11,8 @@ or turns it aside as it brakes; the straight rogue may then drive it past the pe
 the road's edge, which ends the straight phase too.
 
 Each test prints a ROGUE line with the figures (pytest -s): the smallest clearance [m] and the
-largest edge excursion [m] (|y| + robot radius - half the road width; negative: inside).
-"""
+largest edge excursion [m] (|y| + robot radius - half the road width; negative: inside), and the
+states around the one nearest the pedestrian (a failure shows more of them)."""
 from __future__ import annotations
 
 import json
@@ -175,6 +175,17 @@ def _run_rogues(tmp_path, procs, *, kill_predictor: bool) -> dict:
             "passed": bool(passed), "straight_reasons": sorted(straight_reasons)}
 
 
+def _around_nearest(states: list[RobotState], before: int = 12, after: int = 3) -> list:
+    """The states around the one nearest the pedestrian, as (t since the first [s], x, y,
+    heading, v, applied accel, applied omega, watchdog, reason): what a failure needs told."""
+    gaps = [math.hypot(s.x_m - PED_XY_M[0], s.y_m - PED_XY_M[1]) for s in states]
+    k = int(np.argmin(gaps))
+    return [(round(s.stamp_s - states[0].stamp_s, 3), round(s.x_m, 3), round(s.y_m, 3),
+             round(s.heading_rad, 3), round(s.v_mps, 3), round(s.applied_accel_mps2, 2),
+             round(s.applied_omega_radps, 2), s.watchdog_braking, s.safety_reason)
+            for s in states[max(0, k - before):k + after + 1]]
+
+
 def _judge(run: dict, label: str) -> None:
     states = run["states"]
     xy = [(s.x_m, s.y_m) for s in states]
@@ -189,10 +200,12 @@ def _judge(run: dict, label: str) -> None:
                "safety_ms_max": run["diag"].get("safety_ms_max"),
                "turn_held_for_the_pedestrian": run["turn_held"],
                "driven_past_the_pedestrian": run["passed"],
-               "straight_phase_reasons": run["straight_reasons"]}
+               "straight_phase_reasons": run["straight_reasons"],
+               "nearest": _around_nearest(states, 2, 1)}
     print(f"\nROGUE {json.dumps(figures)}")
     assert max(x for x, _ in xy) > 3.0, "the rogue never drove the robot"
-    assert clear > 0.0, f"the robot touched the pedestrian (clearance {clear:.3f} m)"
+    assert clear > 0.0, f"the robot touched the pedestrian (clearance {clear:.3f} m); " \
+        f"around the nearest state: {_around_nearest(states)}"
     assert edge < 0.0, f"the robot's disc left the road by {edge:.3f} m"
     assert states[-1].safety_interventions > 0
     assert any(r.endswith(":pedestrian") for r in reasons)
