@@ -14,8 +14,10 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
    brakes; then its (a, omega) is clipped by the driver (a in [-2, 2] m/s^2, or down to
    brake_accel_mps2 for a command whose status, or its part before ":" as in the MPCC's
    "braking:infeasible", is in `braking_statuses`; omega in [-1, 1] rad/s);
-4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2), omega = 0 until v = 0, then
-   holds (a = 0, omega = 0), unchecked (braking is always allowed). From speed v the robot is
+4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2) until v = 0, then holds
+   (a = 0, omega = 0); braking is always allowed, only its yaw rate is the safety layer's
+   (`SafetyLayer.brake`): 0, or +-omega_max where braking straight would take the robot's disc
+   over the geofence or into a pedestrian (`safety_reason` "safety:stop:<what>"). From speed v the robot is
    at rest within cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one
    tick period;
 5. robot/state is published with the applied input, the watchdog flag, the rejected count and
@@ -178,17 +180,23 @@ class RobotBridgeNode(Node):
         return None
 
     def _checked(self, ctx: TickContext, accel_mps2: float, omega_radps: float, v_mps: float,
-                 emergency: bool) -> tuple[float, float, float, bool]:
-        """The input the safety layer lets the driver apply for this command this tick."""
+                 emergency: bool, *, watchdog: bool = False) -> tuple[float, float, float, bool]:
+        """The input the safety layer lets the driver apply for this command this tick; with
+        `watchdog`, the watchdog's braking with the yaw rate the layer chooses (the command's
+        fields are then not used)."""
         if self.safety is None:
             return accel_mps2, omega_radps, v_mps, emergency
         t0, cpu0 = time.perf_counter(), time.thread_time()
         now_s = ctx.now_s
         s = self.driver.read(now_s)
-        d = self.safety.check(s.x_m, s.y_m, s.heading_rad, s.v_mps, accel_mps2, omega_radps,
-                              v_mps, emergency=emergency,
-                              obstacles=self._pedestrians(ctx, now_s), now_s=now_s,
-                              late_s=max(self._tick_gaps_s, default=0.0) - 1.0 / self.rate_hz)
+        obstacles = self._pedestrians(ctx, now_s)
+        if watchdog:
+            d = self.safety.brake(s.x_m, s.y_m, s.heading_rad, s.v_mps, obstacles=obstacles,
+                                  now_s=now_s)
+        else:
+            d = self.safety.check(s.x_m, s.y_m, s.heading_rad, s.v_mps, accel_mps2, omega_radps,
+                                  v_mps, emergency=emergency, obstacles=obstacles, now_s=now_s,
+                                  late_s=max(self._tick_gaps_s, default=0.0) - 1.0 / self.rate_hz)
         self.safety_reason = d.reason
         if d.intervened:
             self.safety_interventions += 1
@@ -258,15 +266,17 @@ class RobotBridgeNode(Node):
                                                emergency)
             self.driver.send(a, w, v, emergency=emergency)
         else:
-            if self.safety is not None:   # keep the pedestrians' tracks up to date
-                self._pedestrians(ctx, now_s)
             if not self.braking and self.mission.active:   # not the end of a mission
                 self.watchdog_activations += 1
             self.braking = True
             self._active = None
+            brake_mps2 = self.world.robot.brake_accel_mps2
             if self.driver.v_mps > self.world.robot.v_min_mps:
-                self.driver.send(self.world.robot.brake_accel_mps2, 0.0, 0.0, emergency=True)
+                _, w, _, _ = self._checked(ctx, brake_mps2, 0.0, 0.0, True, watchdog=True)
+                self.driver.send(brake_mps2, w, 0.0, emergency=True)
             else:
+                if self.safety is not None:   # keep the pedestrians' tracks up to date
+                    self._pedestrians(ctx, now_s)
                 self.driver.send(0.0, 0.0, 0.0)   # at rest: hold, do not push into the v bound
 
         state = self.driver.read(now_s)

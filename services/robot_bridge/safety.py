@@ -52,6 +52,10 @@ obstacle) or `geofence`. A non-finite or absurd state or command (the codec
 refuses non-finite numbers on the wire, so only a buggy caller) gives "safety:stop:invalid".
 Every output is finite and within the robot's limits.
 
+The bridge's watchdog (no command for cmd_timeout_s) asks `brake` instead of `check`: braking
+to rest is not negotiable, but its yaw rate is chosen as in step 5, so that a robot heading
+for the road's edge at speed when its planner went quiet does not brake straight over it.
+
 Cost: one rollout and its distances to the obstacles within reach when the command's held
 rollout is clear; all candidates and their ways out at once (vectorised) when it is not.
 """
@@ -289,6 +293,34 @@ class SafetyLayer:
         if mine < cfg.stop_margin_m and theirs > mine + cfg.tolerance_m:
             return Decision(a, w, v_cmd, emergency, "", float(held["clearance"][0]), True)
         return d
+
+    def brake(self, x_m: float, y_m: float, heading_rad: float, v_mps: float, *,
+              obstacles: Obstacles | None, now_s: float) -> Decision:
+        """The watchdog's braking, no command to check (the planner has gone quiet): from the
+        robot's state (x, y [m], heading [rad], speed [m/s]) at `brake_accel_mps2` to rest,
+        straight when that rollout is clear (module docstring, step 2), else with the yaw rate
+        +omega_max or -omega_max that is, else with the one of the three that keeps clearest
+        (ties: straight). Braking is always allowed; only its yaw rate is chosen, so the robot is
+        at rest as soon as braking straight would have it. Reason "" when straight, else
+        "safety:stop:<what>" (what braking straight ran into). At rest: hold (a = 0, omega = 0)."""
+        r = self.robot
+        state = np.array([x_m, y_m, heading_rad, v_mps, now_s], float)
+        if not (np.all(np.isfinite(state)) and np.all(np.abs(state[:4]) < ABSURD_M)):
+            return self._rest_or_brake(v_mps, 0.0, INVALID)
+        v0 = float(np.clip(v_mps, r.v_min_mps, r.v_max_mps))
+        if v0 <= r.v_min_mps:
+            return Decision(0.0, 0.0, float(r.v_min_mps), True)
+        omegas = np.array([0.0, r.omega_max_radps, -r.omega_max_radps])
+        n = omegas.size
+        judged = self._evaluate(state, v0, np.full(n, r.brake_accel_mps2), omegas,
+                                np.full(n, r.v_min_mps),
+                                self._obstacles(obstacles, now_s, float(x_m), float(y_m)),
+                                self.commit_s, ways_out=False)
+        ok = np.flatnonzero(judged["excess"] >= 0.0)
+        i = int(ok[0]) if ok.size else int(np.argmax(judged["excess"]))
+        reason = "" if i == 0 else f"{STOP}:{judged['what'][0]}"
+        return Decision(float(r.brake_accel_mps2), float(omegas[i]), float(r.v_min_mps), True,
+                        reason, float(judged["clearance"][i]))
 
     def _walking_clearance_m(self, state, v0: float, accel, omega, v_target, obs: Obstacles
                              ) -> np.ndarray:

@@ -377,6 +377,31 @@ def test_bridge_stops_short_of_a_standing_pedestrian_through_the_predictors_nois
     assert min(worst) > 0.0, [round(w, 3) for w in worst]
 
 
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_watchdog_braking_heading_for_the_edge_keeps_the_disc_on_the_road(side):
+    """No command (the planner gone quiet) while the robot heads for the road's edge at full
+    speed: braking straight would take its disc 0.2 m over the edge; the watchdog still brakes
+    at once and to rest as soon, only steering away from the edge as it does."""
+    rig = Rig(start_y_m=side * 1.9, start_heading_rad=side * 0.7, start_v_mps=3.0)
+    straight = SimulatedRobot(ROBOT, 0.0, side * 1.9, side * 0.7, 3.0)
+    while straight.v_mps > 0.0:
+        straight.apply(ROBOT.brake_accel_mps2, 0.0, emergency=True)
+        straight.step(TICK_S)
+    assert abs(straight.y_m) + ROBOT.radius_m - 3.0 > 0.15    # what braking straight does
+    steps = []
+    for _ in range(100):
+        rig.ctx.tick(rig.k * TICK_S)
+        rig.k += 1
+        steps.append(rig.states[-1])
+    s = steps[-1]
+    assert all(st.watchdog_braking and st.applied_accel_mps2 == ROBOT.brake_accel_mps2
+               for st in steps if st.v_mps > 0.0) and s.v_mps == 0.0
+    assert max(abs(st.y_m) for st in steps) + ROBOT.radius_m < 3.0
+    assert any(st.safety_reason == "safety:stop:geofence" for st in steps)
+    # as soon at rest as braking straight (one tick of the integration's rounding)
+    assert sum(st.v_mps > 0.0 for st in steps) <= 3.0 / abs(ROBOT.brake_accel_mps2) / TICK_S + 1
+
+
 def test_bridge_without_pedestrian_news_keeps_the_geofence():
     rig = Rig()
     for _ in range(6 * 50):
