@@ -157,6 +157,38 @@ def test_steering_at_a_pedestrian_walking_across_keeps_clear():
     assert worst > 0.0
 
 
+def test_watchdog_braking_steers_only_where_braking_straight_meets_a_pedestrian():
+    """`SafetyLayer.brake` (the watchdog's): straight when that is clear; steering where braking
+    straight from 3 m/s would end in a pedestrian standing 1.9 m ahead; always the full
+    deceleration; at rest, hold."""
+    sl = layer()
+    clear = sl.brake(0.0, 0.0, 0.0, 3.0, obstacles=peds((8.0, 0.0)), now_s=0.0)
+    assert (clear.accel_mps2, clear.omega_radps, clear.reason) == (ROBOT.brake_accel_mps2, 0.0, "")
+    ped = (1.9, 0.0)
+    robot = SimulatedRobot(ROBOT, 0.0, 0.0, 0.0, 3.0)
+    decisions, worst = [], math.inf
+    while robot.v_mps > 0.0:
+        d = sl.brake(robot.x_m, robot.y_m, robot.heading_rad, robot.v_mps, obstacles=peds(ped),
+                     now_s=0.0)
+        assert d.accel_mps2 == ROBOT.brake_accel_mps2 and d.emergency
+        robot.apply(d.accel_mps2, d.omega_radps, emergency=True)
+        robot.step(TICK_S)
+        decisions.append(d)
+        worst = min(worst, clearance(robot, ped))
+    assert decisions[0].reason == "safety:stop:pedestrian" and abs(decisions[0].omega_radps) == 1.0
+    assert worst > 0.0 and len(decisions) <= 3.0 / abs(ROBOT.brake_accel_mps2) / TICK_S + 1
+    straight = SimulatedRobot(ROBOT, 0.0, 0.0, 0.0, 3.0)
+    while straight.v_mps > 0.0:
+        straight.apply(ROBOT.brake_accel_mps2, 0.0, emergency=True)
+        straight.step(TICK_S)
+    assert clearance(straight, ped) < 0.0     # what braking straight does
+    rest = sl.brake(robot.x_m, robot.y_m, robot.heading_rad, 0.0, obstacles=peds(ped), now_s=0.0)
+    assert (rest.accel_mps2, rest.omega_radps) == (0.0, 0.0)
+    bad = sl.brake(math.nan, 0.0, 0.0, 3.0, obstacles=peds(ped), now_s=0.0)
+    assert bad.reason == "safety:stop:invalid" and bad.omega_radps == 0.0
+    assert math.isfinite(bad.accel_mps2) and bad.accel_mps2 < 0.0
+
+
 def test_a_pedestrian_already_too_near_does_not_lock_the_robot():
     sl = layer()
     ped = peds([ROBOT.radius_m + R_PED + 0.01, 0.0])   # inside the stop margin, ahead
