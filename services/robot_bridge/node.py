@@ -17,9 +17,9 @@ Each tick at `rate_hz` (default 50 Hz), at time t = ctx.now_s:
 4. otherwise the watchdog brakes: a = brake_accel_mps2 (-3 m/s^2) until v = 0, then holds
    (a = 0, omega = 0); braking is always allowed, only its yaw rate is the safety layer's
    (`SafetyLayer.brake`): 0, or +-omega_max where braking straight would take the robot's disc
-   over the geofence or into a pedestrian (`safety_reason` "safety:stop:<what>"). From speed v the robot is
-   at rest within cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus at most one
-   tick period;
+   over the geofence or into a pedestrian (`safety_reason` "safety:stop:<what>"). From speed v
+   the robot is at rest within cmd_timeout_s + v / |brake_accel_mps2| of the last command, plus
+   at most one tick period;
 5. robot/state is published with the applied input, the watchdog flag, the rejected count and
    the safety layer's reason and intervention count; mission/status at every change and every
    status_period_s; the active mission's path/reference at its start and every path_period_s.
