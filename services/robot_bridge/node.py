@@ -55,7 +55,8 @@ from common.world import DiscObstacle, PolygonObstacle, parse_obstacles
 from services.robot_bridge.config import RobotBridgeConfig, load_config
 from services.robot_bridge.driver import Driver, SimDriver
 from services.robot_bridge.mission import MissionCore
-from services.robot_bridge.safety import DetectionTracker, Geofence, Obstacles, SafetyLayer
+from services.robot_bridge.safety import (Decision, DetectionTracker, Geofence, Obstacles,
+                                          SafetyLayer)
 from services.robot_bridge.sim_robot import SimulatedRobot
 
 log = logging.getLogger("gmpcc.robot_bridge")
@@ -180,23 +181,31 @@ class RobotBridgeNode(Node):
         return None
 
     def _checked(self, ctx: TickContext, accel_mps2: float, omega_radps: float, v_mps: float,
-                 emergency: bool, *, watchdog: bool = False) -> tuple[float, float, float, bool]:
-        """The input the safety layer lets the driver apply for this command this tick; with
-        `watchdog`, the watchdog's braking with the yaw rate the layer chooses (the command's
-        fields are then not used)."""
+                 emergency: bool) -> tuple[float, float, float, bool]:
+        """The input the safety layer lets the driver apply for this command this tick."""
         if self.safety is None:
             return accel_mps2, omega_radps, v_mps, emergency
+        late_s = max(self._tick_gaps_s, default=0.0) - 1.0 / self.rate_hz
+        d = self._decide(ctx, lambda s, obstacles, now_s: self.safety.check(
+            s.x_m, s.y_m, s.heading_rad, s.v_mps, accel_mps2, omega_radps, v_mps,
+            emergency=emergency, obstacles=obstacles, now_s=now_s, late_s=late_s))
+        return d.accel_mps2, d.omega_radps, d.v_mps, d.emergency
+
+    def _watchdog_omega(self, ctx: TickContext) -> float:
+        """The yaw rate [rad/s] of the watchdog's braking this tick: the safety layer's
+        (`SafetyLayer.brake`), 0 without the layer."""
+        if self.safety is None:
+            return 0.0
+        return self._decide(ctx, lambda s, obstacles, now_s: self.safety.brake(
+            s.x_m, s.y_m, s.heading_rad, s.v_mps, obstacles=obstacles,
+            now_s=now_s)).omega_radps
+
+    def _decide(self, ctx: TickContext, decide) -> Decision:
+        """`decide(state, pedestrians, now_s)` on the robot's state now, counted (reason,
+        interventions, yields) and timed (wall and CPU) for the diagnostics."""
         t0, cpu0 = time.perf_counter(), time.thread_time()
         now_s = ctx.now_s
-        s = self.driver.read(now_s)
-        obstacles = self._pedestrians(ctx, now_s)
-        if watchdog:
-            d = self.safety.brake(s.x_m, s.y_m, s.heading_rad, s.v_mps, obstacles=obstacles,
-                                  now_s=now_s)
-        else:
-            d = self.safety.check(s.x_m, s.y_m, s.heading_rad, s.v_mps, accel_mps2, omega_radps,
-                                  v_mps, emergency=emergency, obstacles=obstacles, now_s=now_s,
-                                  late_s=max(self._tick_gaps_s, default=0.0) - 1.0 / self.rate_hz)
+        d = decide(self.driver.read(now_s), self._pedestrians(ctx, now_s), now_s)
         self.safety_reason = d.reason
         if d.intervened:
             self.safety_interventions += 1
@@ -205,7 +214,7 @@ class RobotBridgeNode(Node):
             self.safety_yields += 1
         self.safety_ms.append((time.perf_counter() - t0) * 1e3)
         self.safety_cpu_ms.append((time.thread_time() - cpu0) * 1e3)
-        return d.accel_mps2, d.omega_radps, d.v_mps, d.emergency
+        return d
 
     @property
     def cmd_rejected(self) -> int:
@@ -270,10 +279,9 @@ class RobotBridgeNode(Node):
                 self.watchdog_activations += 1
             self.braking = True
             self._active = None
-            brake_mps2 = self.world.robot.brake_accel_mps2
             if self.driver.v_mps > self.world.robot.v_min_mps:
-                _, w, _, _ = self._checked(ctx, brake_mps2, 0.0, 0.0, True, watchdog=True)
-                self.driver.send(brake_mps2, w, 0.0, emergency=True)
+                self.driver.send(self.world.robot.brake_accel_mps2, self._watchdog_omega(ctx),
+                                 0.0, emergency=True)
             else:
                 if self.safety is not None:   # keep the pedestrians' tracks up to date
                     self._pedestrians(ctx, now_s)

@@ -377,31 +377,41 @@ def test_bridge_stops_short_of_a_pedestrian_from_predictions_or_detections(predi
 NOISY_SEEDS = range(12)
 
 
+def at_a_standing_pedestrian(seed: int, rest_s: float = 2.0, total_s: float = 6.0,
+                             ped_xy=(6.0, 0.0), omega_radps: float = 0.0) -> tuple[float, Rig]:
+    """The bridge node with the real predictor (filterpy) on detections of a pedestrian standing
+    at ped_xy [m] with the scenarios' 0.05 m noise (noise from `seed`): at rest for rest_s [s]
+    while the track settles, then full speed (yaw rate omega_radps) until total_s [s]. The
+    smallest true clearance [m] and the rig (docs/results/safety_2026-12-23/standing_noisy.py
+    runs it over more seeds)."""
+    from services.predictor.config import load_config as predictor_config
+    from services.predictor.core import Predictor
+    ped = np.asarray(ped_xy, float)
+    rng = np.random.default_rng(seed)
+    rig, predictor = Rig(), Predictor(predictor_config())
+    near = math.inf
+    for k in range(int(round(total_s / TICK_S))):
+        t = k * TICK_S
+        if k % 2 == 0:   # the detector's 20 Hz ... near enough: every other 50 Hz tick
+            det = PedestrianDetections(stamp_s=t, ids=np.array([7]),
+                                       positions_m=ped[None] + rng.normal(0.0, 0.05, (1, 2)))
+            rig.bus.publish(keys.PEDS_DETECTIONS, det)
+            rig.bus.publish(keys.PEDS_PREDICTIONS, predictor.step(det, t))
+        s = rig.step(dict(FULL_SPEED, omega_radps=omega_radps) if t >= rest_s
+                     else dict(v_mps=0.0, omega_radps=0.0, accel_mps2=0.0))
+        near = min(near, math.hypot(s.x_m - ped[0], s.y_m - ped[1]) - ROBOT.radius_m - R_PED)
+    return near, rig
+
+
 def test_bridge_stops_short_of_a_standing_pedestrian_through_the_predictors_noisy_estimates():
     """The predictor (filterpy) tracking a standing pedestrian from detections with the scenarios'
     0.05 m noise estimates it walking at a few cm/s; carried over the horizon, that velocity let
     the robot brake to rest short of where the pedestrian was thought to be going, not of where
     it stood: the robot at full speed straight at it touched it on 5 of 20 seeds. The layer now
     counts a pedestrian estimated slower than walking_speed_mps also as standing."""
-    from services.predictor.config import load_config as predictor_config
-    from services.predictor.core import Predictor
-    ped = np.array([6.0, 0.0])
     worst = []
     for seed in NOISY_SEEDS:
-        rng = np.random.default_rng(seed)
-        rig, predictor = Rig(), Predictor(predictor_config())
-        near = math.inf
-        for k in range(int(6.0 / TICK_S)):
-            t = k * TICK_S
-            if k % 2 == 0:   # the detector's 20 Hz ... near enough: every other 50 Hz tick
-                det = PedestrianDetections(stamp_s=t, ids=np.array([7]),
-                                           positions_m=ped[None] + rng.normal(0.0, 0.05, (1, 2)))
-                rig.bus.publish(keys.PEDS_DETECTIONS, det)
-                rig.bus.publish(keys.PEDS_PREDICTIONS, predictor.step(det, t))
-            # at rest for 2 s while the track settles, then full speed at the pedestrian
-            s = rig.step(FULL_SPEED if t >= 2.0 else dict(v_mps=0.0, omega_radps=0.0,
-                                                          accel_mps2=0.0))
-            near = min(near, math.hypot(s.x_m - ped[0], s.y_m - ped[1]) - ROBOT.radius_m - R_PED)
+        near, rig = at_a_standing_pedestrian(seed)
         assert rig.node.safety_source == "predictions"
         # held in front of it, or turned aside as it braked and driven on past it
         assert any(st.safety_reason.endswith(":pedestrian") for st in rig.states)
