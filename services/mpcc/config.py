@@ -66,6 +66,14 @@ class TmpcConfig:
     # of the trajectory each follows, the unguided plan only when no guided one is feasible),
     # 'common' (every plan under one cost, the LMPCC's) or 'own' (each solve's own optimum)
     objective: str = choice("guidance", ("guidance", "common", "own"))
+    # objective 'guidance': the plan of the guidance's own choice wins whenever it is feasible
+    # (its J_select already has the guidance's consistency penalty), the consistency factor
+    # deciding among the others; false: the factor on every plan (selection.py)
+    follow_guidance_choice: bool = True
+    # which guided planner follows which trajectory: 'rank' planner j the j-th best (planner 0
+    # the guidance's choice, so the controller's own planner 0 is Guidance-MPCC's MPCC when its
+    # workers are lost), 'keep_class' a planner keeps its class while that is among the best
+    assignment: str = choice("rank", ("rank", "keep_class"))
     # no usable guidance: the planner of the last selected guided plan is solved too, without
     # guidance from its own warm start (as Guidance-MPCC's MPCC goes on as LMPCC)
     continue_without_guidance: bool = True

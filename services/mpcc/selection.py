@@ -6,15 +6,17 @@ Plain functions on plain data, no solver inside:
 - `rank_trajectories`: the guidance trajectories in the order the guidance planner itself ranks
   them, its selection cost J_select (services/guidance/selection.py, with its consistency term);
   its trajectories are distinct by construction (UVD-distinct, one per topology class);
-- `assign_trajectories`: which of the K best a guided planner follows; a planner keeps the
-  trajectory ID (topology class) it followed while that ID is among the K best, so its warm start
-  stays in the same class;
+- `assign_trajectories`: which of the K best a guided planner follows: planner j the j-th best
+  (so planner 0 always follows the guidance's own choice), or with `keep_class` a planner keeps
+  the trajectory ID (topology class) it followed while that ID is among the K best;
 - `common_objective`: one cost for every plan (the LMPCC cost with respect to the reference path),
   so that plans of planners with different contouring paths and weights compare like with like;
 - `select_plan`: among the feasible plans the lowest objective wins; the plan of the planner that
   follows the previously selected class has its objective multiplied by the consistency factor;
 - `select_guided_first` (objective 'guidance'): the guided plans compared by the J_select of the
-  guidance trajectory each follows, the unguided plans only when no guided plan is feasible.
+  guidance trajectory each follows, the unguided plans only when no guided plan is feasible;
+- `select_choice_first`: the plan of the guidance's own choice whenever it is feasible, the
+  others by `select_guided_first` only when it is not.
 """
 from __future__ import annotations
 
@@ -49,13 +51,16 @@ def rank_trajectories(costs: np.ndarray) -> np.ndarray:
 
 
 def assign_trajectories(ids: np.ndarray, costs: np.ndarray, previous_ids: list[int],
-                        k: int) -> list[int]:
+                        k: int, keep_class: bool = False) -> list[int]:
     """The trajectory index (into `ids`) each of the k guided planners follows, -1 for none.
 
-    The k best trajectories by `costs` are followed; planner j keeps `previous_ids[j]` (the ID it
-    followed) when that ID is among them, the others take the remaining ones in rank order."""
+    The k best trajectories by `costs` are followed, planner j the j-th best. With `keep_class`
+    planner j keeps `previous_ids[j]` (the ID it followed) when that ID is among them, the others
+    take the remaining ones in rank order."""
     ids = np.asarray(ids)
     best = [int(i) for i in rank_trajectories(costs)[:k]]
+    if not keep_class:
+        return best + [-1] * (k - len(best))
     out = [-1] * k
     free = []
     taken = set()
@@ -120,6 +125,24 @@ def select_guided_first(candidates: list[Candidate], previous_cls: int | None,
         return best
     return select_plan([c for c in candidates if c.cls == UNGUIDED_CLASS], previous_cls,
                        consistency_factor)
+
+
+def select_choice_first(candidates: list[Candidate], previous_cls: int | None,
+                        consistency_factor: float, choice_cls: int | None = None) -> Candidate | None:
+    """Objective 'guidance' with `tmpc.follow_guidance_choice`: the feasible candidate of class
+    `choice_cls` (the guidance planner's own choice, the lowest J_select) when there is one;
+    otherwise `select_guided_first`, the class selected last with the consistency factor.
+
+    Why: the guidance's J_select already carries its consistency penalty for leaving the class
+    selected last (Sec. III-E; with `consistency_from_plan` that is the class the robot follows),
+    so the guidance's choice has been made sticky once; discounting the class selected last a
+    second time kept the robot in a way the guidance had left (random-16, docs/tmpc.md). The
+    factor still decides among the other classes when the choice's plan is not feasible."""
+    if choice_cls is not None and choice_cls != UNGUIDED_CLASS:
+        for c in candidates:
+            if c.cls == choice_cls and c.feasible and np.isfinite(c.objective):
+                return c
+    return select_guided_first(candidates, previous_cls, consistency_factor)
 
 
 def select_clear_first(candidates: list[Candidate], previous_cls: int | None,

@@ -26,6 +26,7 @@ interface as `Mpcc`, so the MPCC node runs either.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import pickle
@@ -48,8 +49,8 @@ from services.mpcc.config import MpccConfig
 from services.mpcc.core import Mpcc, MpccResult, path_heading_rad
 from services.mpcc.model import Rollout
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
-                                     common_objective, select_clear_first,
-                                     select_guided_first, select_plan)
+                                     common_objective, select_choice_first,
+                                     select_clear_first, select_guided_first, select_plan)
 
 FEASIBLE = ("ok", "escape")
 # a planner's statuses that turn the robot to the path's direction at rest (core.py)
@@ -414,7 +415,8 @@ class Tmpc:
         g = self._usable_guidance(guidance, now_s)
         assignment = {}
         if g is not None and self.k > 0:
-            idx = assign_trajectories(g.ids, g.costs, self._sel.followed, self.k)
+            idx = assign_trajectories(g.ids, g.costs, self._sel.followed, self.k,
+                                      keep_class=self.config.tmpc.assignment == "keep_class")
             assignment = {j: i for j, i in enumerate(idx)}
             self._sel.followed = [int(g.ids[i]) if i >= 0 else -1 for i in idx]
         elif (self.config.tmpc.continue_without_guidance and self._sel.planner is not None
@@ -431,6 +433,8 @@ class Tmpc:
         cands = [Candidate(o.planner, o.cls, o.feasible, self._objective(o, g, mode), o,
                            clear=o.status == "ok") for o in outcomes]
         select = select_guided_first if mode == "guidance" else select_plan
+        if mode == "guidance" and g is not None and self.config.tmpc.follow_guidance_choice:
+            select = functools.partial(select_choice_first, choice_cls=int(g.ids[g.selected]))
         best = select_clear_first(cands, self._sel.cls, self.config.tmpc.consistency_factor,
                                   select)
         extra["planners"] = len(outcomes)

@@ -14,8 +14,8 @@ from common import keys
 from common.runtime.node import Bus, BusContext
 from services.mpcc.config import load_config
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
-                                     common_objective, select_clear_first, select_guided_first,
-                                     select_plan)
+                                     common_objective, select_choice_first, select_clear_first,
+                                     select_guided_first, select_plan)
 from services.mpcc.tmpc import PlannerOutcome, Tmpc
 from sim.lockstep import run_once
 from sim.metrics import SUCCESS
@@ -70,6 +70,30 @@ def test_guidance_objective_prefers_a_feasible_guided_plan_over_a_cheaper_unguid
     assert select_guided_first(_cands((3, 1.0, False), (UNGUIDED_CLASS, 2.0, False)), 3, 0.75) is None
 
 
+def test_the_guidances_choice_wins_when_feasible_and_the_factor_decides_among_the_rest():
+    """`follow_guidance_choice`: the guidance's J_select already favours the class selected
+    last, so its choice (class 5 here) is not discounted against it a second time; when the
+    choice's plan is not feasible the factor keeps the class selected last among the others."""
+    c = _cands((3, 10.0, True), (5, 8.0, True), (7, 9.0, True), (UNGUIDED_CLASS, 2.0, True))
+    assert select_guided_first(c, 3, 0.75).cls == 3               # 7.5 < 8: sticky twice
+    assert select_choice_first(c, 3, 0.75, choice_cls=5).cls == 5  # the guidance's choice
+    # the choice infeasible: among the others class 3 by the factor (7.5 < 9), not 7
+    c[1].feasible = False
+    assert select_choice_first(c, 3, 0.75, choice_cls=5).cls == 3
+    assert select_choice_first(c, 7, 0.75, choice_cls=5).cls == 7
+    assert select_choice_first(c, None, 1.0, choice_cls=5).cls == 7   # 9 < 10
+    # no guided plan feasible: the unguided one; none at all: None
+    for x in c[:3]:
+        x.feasible = False
+    assert select_choice_first(c, 3, 0.75, choice_cls=5).cls == UNGUIDED_CLASS
+    c[3].feasible = False
+    assert select_choice_first(c, 3, 0.75, choice_cls=5) is None
+    # the choice's plan is not clear, another class's is: the clear one (clear-first)
+    d = [Candidate(0, 5, True, 8.0, clear=False), Candidate(1, 3, True, 10.0, clear=True)]
+    assert select_clear_first(d, 5, 0.75, lambda *a: select_choice_first(*a, choice_cls=5)).cls == 3
+    assert load_config().tmpc.follow_guidance_choice is True
+
+
 def test_a_clear_plan_beats_an_escape_of_a_better_ranked_class():
     """An 'escape' (feasible, but the robot already inside a pedestrian's margin) is sent only
     when no candidate's plan is clear, whatever its objective or the consistency factor."""
@@ -113,15 +137,26 @@ def test_objective_defaults_to_guidance_and_bad_ones_are_refused_naming_the_fiel
         load_config(tmpc={"objective": "cheapest"})
 
 
-def test_assignment_takes_the_k_best_and_keeps_each_planners_class():
+def test_assignment_takes_the_k_best_in_rank_order_planner_0_the_guidances_choice():
     ids = np.array([11, 12, 13, 14, 15, 16])
     costs = np.array([5.0, 1.0, 4.0, 2.0, 3.0, 9.0])
-    # fresh: the 4 best by J_select in rank order (12, 14, 15, 13)
+    # the 4 best by J_select in rank order (12, 14, 15, 13), whatever each planner followed
     assert assign_trajectories(ids, costs, [-1] * 4, 4) == [1, 3, 4, 2]
-    # planner 2 followed 13 and planner 0 followed 16 (now 6th): 13 stays with planner 2
-    assert assign_trajectories(ids, costs, [16, -1, 13, -1], 4) == [1, 3, 2, 4]
+    assert assign_trajectories(ids, costs, [16, -1, 13, -1], 4) == [1, 3, 4, 2]
     # fewer trajectories than planners: the rest follow none
     assert assign_trajectories(ids[:2], costs[:2], [-1] * 4, 4) == [1, 0, -1, -1]
+    assert load_config().tmpc.assignment == "rank"
+    with pytest.raises(ConfigError, match="tmpc.assignment"):
+        load_config(tmpc={"assignment": "random"})
+
+
+def test_assignment_keep_class_keeps_each_planners_class():
+    ids = np.array([11, 12, 13, 14, 15, 16])
+    costs = np.array([5.0, 1.0, 4.0, 2.0, 3.0, 9.0])
+    assert assign_trajectories(ids, costs, [-1] * 4, 4, keep_class=True) == [1, 3, 4, 2]
+    # planner 2 followed 13 and planner 0 followed 16 (now 6th): 13 stays with planner 2
+    assert assign_trajectories(ids, costs, [16, -1, 13, -1], 4, keep_class=True) == [1, 3, 2, 4]
+    assert assign_trajectories(ids[:2], costs[:2], [-1] * 4, 4, keep_class=True) == [1, 0, -1, -1]
 
 
 def test_common_objective_prefers_the_plan_at_speed_on_the_path():
