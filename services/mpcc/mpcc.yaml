@@ -55,6 +55,8 @@ tmpc:                        # planner tmpc (services/mpcc/tmpc.py, docs/tmpc.md
   unguided: true             # plus one MPCC without guidance (T-MPC++)
   consistency_factor: 0.75   # objective multiplier of the planner following the previously selected class
   objective: guidance        # guidance (J_select of the followed class; unguided as fallback) | common (every plan under one cost) | own (each solve's optimum)
+  follow_guidance_choice: true  # objective guidance: the guidance's own choice wins when feasible, the factor decides among the rest
+  assignment: rank           # rank (planner j follows the j-th best) | keep_class (a planner keeps its class while among the K best)
   continue_without_guidance: true  # no usable guidance: the last selected guided planner goes on as LMPCC
   workers: 1                 # worker processes; this process solves a share too (0: all here)
   worker_timeout_s: 5.0      # an answer later than this drops the worker [s]

@@ -356,3 +356,47 @@ def test_secure_placements_are_the_plain_ones_over_tls():
         if name != "local":   # the split at today's addresses and ports, TLS instead of TCP
             assert [ep.replace("tls/", "tcp/") for ep in secure.listen_endpoints()] == \
                 list(plain.listen_endpoints()), name
+
+
+# --- T-MPC's planner workers ------------------------------------------------------------------
+def _answers_to_a_tmpc_problem(certs: str, answerers: dict[str, str]) -> set[bytes]:
+    """The MPCC asks `tmpc/solve/*` once; each answerer (identity -> the worker name whose key
+    it serves) declares a queryable there and answers with its identity. The answers that
+    reach the MPCC under the access rules."""
+    ns = unique_ns("acl-tmpc")
+    listen = f"tls/127.0.0.1:{free_ports(1)[0]}"
+    got: set[bytes] = set()
+    with open_session(SessionOptions(listen=(listen,), identity=Identity(certs, "mpcc"),
+                                     namespace=ns)) as asker:
+        sessions, queryables = [], []
+        try:
+            for ident, name in answerers.items():
+                s = open_session(SessionOptions(connect=(listen,), identity=Identity(certs, ident),
+                                                namespace=ns))
+                sessions.append(s)
+                key = keys.key(ns, f"{keys.TMPC_SOLVE}/{name}")
+                queryables.append(s.declare_queryable(
+                    key, lambda q, key=key, ident=ident: q.reply(key, ident.encode())))
+                wait_until(lambda s=s: list(s.info.links()), 5, message=f"{ident} linked")
+            time.sleep(1.0)     # every declaration has reached the MPCC (or been dropped there)
+            for _ in range(3):
+                for reply in asker.get(keys.key(ns, f"{keys.TMPC_SOLVE}/*"), timeout=1.0):
+                    if reply.ok is not None:
+                        got.add(reply.ok.payload.to_bytes())
+        finally:
+            for q in queryables:
+                q.undeclare()
+            for s in sessions:
+                s.close()
+    return got
+
+
+def test_only_a_worker_answers_a_tmpc_problem_and_only_on_its_own_key(certs):
+    """A stolen key of another service (guidance) serving a worker's key, and a worker serving
+    another worker's key, reach the MPCC with no answer: their queryables are dropped where they
+    arrive (docs/security.md). The worker on its own key is answered: the test is not blind."""
+    got = _answers_to_a_tmpc_problem(certs, {"mpcc_worker_a": "mpcc_worker_a",
+                                             "guidance": "mpcc_worker_b",
+                                             "mpcc_worker_b": "mpcc_worker_robot",
+                                             "observer": "observer"})
+    assert got == {b"mpcc_worker_a"}, got
