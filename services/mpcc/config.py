@@ -56,8 +56,9 @@ class TmpcConfig:
     """T-MPC++ (planner 'tmpc', services/mpcc/tmpc.py): `guided_planners` MPCCs each following
     one of the best distinct guidance trajectories plus (with `unguided`) one MPCC on the
     reference path, solved in `workers` spawned processes (0: in this process, one after the
-    other); the lowest objective among the feasible plans wins, the planner that follows the
-    previously selected class with its objective multiplied by `consistency_factor`."""
+    other); the plan of the guidance's own choice when it is feasible (`follow_guidance_choice`),
+    else the lowest objective among the feasible plans, the planner that follows the previously
+    selected class with its objective multiplied by `consistency_factor`."""
 
     guided_planners: int = bounded(4, 0, 16)
     unguided: bool = True

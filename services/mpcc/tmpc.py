@@ -5,13 +5,15 @@ interface as `Mpcc`, so the MPCC node runs either.
 
 - Planners: `tmpc.guided_planners` (K, default 4) MPCC instances, each following one of the K best
   distinct guidance trajectories as ranked by the guidance planner's own selection cost J_select
-  (services/mpcc/selection.py), plus with `tmpc.unguided` one MPCC without guidance (LMPCC on the
-  reference path). Each is an `Mpcc` built once and reused (its warm start, its guidance ID).
+  (services/mpcc/selection.py; planner j the j-th best, `tmpc.assignment`), plus with
+  `tmpc.unguided` one MPCC without guidance (LMPCC on the reference path). Each is an `Mpcc`
+  built once and reused (its warm start, its guidance ID).
 - Selection: among the feasible plans (status 'ok'; 'escape' only when no plan is 'ok') the
-  lowest objective wins (`tmpc.objective`, default 'guidance': the guided plans by the
-  guidance's J_select, the unguided one as their fallback, services/mpcc/selection.py); the
-  planner that follows the previously selected class (guidance trajectory ID, or the unguided
-  one) has its objective multiplied by `tmpc.consistency_factor` (default 0.75). The selected
+  plan of the guidance's own choice when it is one of them (`tmpc.follow_guidance_choice`);
+  otherwise the lowest objective wins (`tmpc.objective`, default 'guidance': the guided plans
+  by the guidance's J_select, the unguided one as their fallback, services/mpcc/selection.py),
+  the planner that follows the previously selected class (guidance trajectory ID, or the
+  unguided one) with its objective multiplied by `tmpc.consistency_factor` (default 0.75). The selected
   plan's `guidance_id` is what the guidance planner's consistency sees next
   (guidance config `consistency_from_plan`).
 - None feasible: the braking plan (services/mpcc/braking.py) along the last plan sent.

@@ -3,3 +3,6 @@
 tmpc:
   workers: 0
   consistency_factor: 1.0
+  # the selection as measured (the defaults before 2026-12-24, mpcc_sticky.yaml)
+  follow_guidance_choice: false
+  assignment: keep_class

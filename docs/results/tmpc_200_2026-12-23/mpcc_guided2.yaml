@@ -3,3 +3,6 @@
 tmpc:
   workers: 0
   guided_planners: 2
+  # the selection as measured (the defaults before 2026-12-24, mpcc_sticky.yaml)
+  follow_guidance_choice: false
+  assignment: keep_class
