@@ -318,11 +318,19 @@ FORMER_SETTINGS = {"mpcc": {"weights": {"contour_guidance": 0.5}},
                    "guidance": {"clearance_growth_mps": 0.0}}
 
 
+# the selection of before 2026-12-24 (docs/tmpc.md, "The guidance's choice first"), under which
+# random-8 seed 180 and random-16 seed 18 were found; each is run with it and with the default
+STICKY = {"mpcc": {"tmpc": {"follow_guidance_choice": False, "assignment": "keep_class"}}}
+
+
 @pytest.mark.parametrize("scenario, seed, overrides",
-                         [("random-16", 18, None), ("corridor-12", 39, FORMER_SETTINGS),
-                          ("random-8", 180, None)],
-                         ids=["random16-seed18-common-objective", "corridor12-seed39-drove-back",
-                              "random8-seed180-escape-over-clear"])
+                         [("random-16", 18, None), ("random-16", 18, STICKY),
+                          ("corridor-12", 39, {**FORMER_SETTINGS,
+                                               "mpcc": {**FORMER_SETTINGS["mpcc"], **STICKY["mpcc"]}}),
+                          ("random-8", 180, None), ("random-8", 180, STICKY)],
+                         ids=["random16-seed18-common-objective", "random16-seed18-sticky",
+                              "corridor12-seed39-drove-back", "random8-seed180-escape-over-clear",
+                              "random8-seed180-sticky"])
 def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed, overrides):
     """random-16 seed 18: with objective 'common' the unguided plan won almost every update and
     the robot, driving as LMPCC, was hit (docs/tmpc.md); ranked by J_select, with the selected
@@ -337,6 +345,44 @@ def test_lockstep_tmpc_runs_that_failed_before_are_safe(scenario, seed, override
     rec = result.record
     assert rec.outcome == SUCCESS and not rec.collided and rec.collision_steps == 0
     assert rec.min_clearance_m > 0.0
+
+
+def _choices_not_sent(monkeypatch, overrides) -> tuple[int, int]:
+    """(updates in which the guidance's own choice had a clear feasible plan, those of them in
+    which another plan was sent) over random-16 seed 4 up to 8 s, a lockstep run with real solves."""
+    import services.mpcc.tmpc as tmpc_mod
+    guidance_choice, counts = [None], [0, 0]
+    usable, select_clear = Tmpc._usable_guidance, tmpc_mod.select_clear_first
+
+    def usable_logged(self, guidance, now_s):
+        g = usable(self, guidance, now_s)
+        guidance_choice[0] = int(g.ids[g.selected]) if g is not None else None
+        return g
+
+    def select_logged(cands, previous_cls, factor, select):
+        best = select_clear(cands, previous_cls, factor, select)
+        if any(c.cls == guidance_choice[0] and c.feasible and c.clear for c in cands):
+            counts[0] += 1
+            counts[1] += best.cls != guidance_choice[0]
+        return best
+    monkeypatch.setattr(Tmpc, "_usable_guidance", usable_logged)
+    monkeypatch.setattr(tmpc_mod, "select_clear_first", select_logged)
+    _, sim = run_once(load_scenario("random-16"), "tmpc", 4, stop_at_s=8.0,
+                      overrides={"mpcc": {"tmpc": {"workers": 0, **overrides}}})
+    sim.close()
+    return counts[0], counts[1]
+
+
+def test_lockstep_tmpc_sends_the_guidances_choice_whenever_its_plan_is_clear(monkeypatch):
+    """The default (`follow_guidance_choice`) sends the plan of the guidance's choice in every
+    update where it is feasible and clear; the sticky selection of before sent another class's
+    plan in some of them (its second consistency discount), so the count can fail."""
+    usable, others = _choices_not_sent(monkeypatch, {})
+    print(f"default: the choice clear in {usable} updates, another plan sent in {others}")
+    assert usable > 50 and others == 0, (usable, others)
+    usable, others = _choices_not_sent(monkeypatch, STICKY["mpcc"]["tmpc"])
+    print(f"sticky: the choice clear in {usable} updates, another plan sent in {others}")
+    assert usable > 50 and others > 0, (usable, others)
 
 
 def test_planners_turning_to_the_path_turn_the_robot_at_rest():
