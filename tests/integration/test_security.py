@@ -360,9 +360,9 @@ def test_secure_placements_are_the_plain_ones_over_tls():
 
 # --- T-MPC's planner workers ------------------------------------------------------------------
 def _answers_to_a_tmpc_problem(certs: str, answerers: dict[str, str]) -> set[bytes]:
-    """The MPCC asks `tmpc/solve/*` once; each answerer (identity -> the worker name whose key
-    it serves) declares a queryable there and answers with its identity. The answers that
-    reach the MPCC under the access rules."""
+    """Each answerer (identity -> the worker name whose key it serves) declares a queryable
+    there and answers with its identity; the MPCC then asks `tmpc/solve/*` three times. The
+    answers that reach the MPCC under the access rules."""
     ns = unique_ns("acl-tmpc")
     listen = f"tls/127.0.0.1:{free_ports(1)[0]}"
     got: set[bytes] = set()
