@@ -336,9 +336,13 @@ def run(args: argparse.Namespace) -> int:
     workers = doc["services"].get("mpcc", {}).get("extra", {}).get("worker_answered")
     for w in workers or ():    # T-MPC's Zenoh workers, as the controller saw them
         e = doc["services"]["mpcc"]["extra"]
-        print(f"tmpc worker {w}: {e['worker_answered'][w]} answers used, "
+        print(f"tmpc worker {w}: {e['worker_answered'][w]} answers in time, "
               f"{e['worker_late'][w]} late, {e['worker_dropped'][w]} dropped; round trip "
               f"{_fmt(e['worker_wait_ms_p50'][w], '.1f')}/{_fmt(e['worker_wait_ms_max'][w], '.1f')} ms p50/max")
+    if workers:
+        e = doc["services"]["mpcc"]["extra"]
+        print(f"tmpc: {e.get('decided_early', 0)} of {e.get('planned_count', '-')} commands sent "
+              "before the workers were asked (the plan of the guidance's choice clear)")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if args.plot:

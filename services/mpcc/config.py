@@ -87,6 +87,12 @@ class TmpcConfig:
     remote_workers: list[str] = field(default_factory=list)
     local_planners: list[int] | None = None
     remote_deadline_s: float = bounded(0.04, 0.001, 10.0)   # an answer later than this: dropped
+    # Zenoh workers, objective 'guidance' with follow_guidance_choice: the command goes out as
+    # soon as the plan of the guidance's choice (the controller's own planner 0) is clear, since
+    # no other plan can be selected then; the controller's other planners solve after it and the
+    # workers' answers are counted when their query ends. false: each update waits for every
+    # answer up to the deadline (then a fast-stepping lockstep run keeps the workers in step)
+    command_when_decided: bool = True
 
     def planner_count(self) -> int:
         return self.guided_planners + (1 if self.unguided else 0)

@@ -60,3 +60,4 @@ tmpc:                        # planner tmpc (services/mpcc/tmpc.py, docs/tmpc.md
   continue_without_guidance: true  # no usable guidance: the last selected guided planner goes on as LMPCC
   workers: 1                 # worker processes; this process solves a share too (0: all here)
   worker_timeout_s: 5.0      # an answer later than this drops the worker [s]
+  command_when_decided: true  # Zenoh workers: the command goes out once the plan of the guidance's choice is clear

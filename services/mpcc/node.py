@@ -74,6 +74,9 @@ class MpccNode(Node):
         result = self.core.step(state, ctx.latest("predictions"), path, guidance, ctx.now_s)
         ctx.publish("cmd", result.command)
         ctx.publish("plan", result.plan)
+        finish = getattr(self.core, "finish", None)
+        if finish is not None:   # T-MPC: the update's work the command did not wait for
+            finish()
         self.counts["planned"] += 1
         if result.status.startswith("braking"):
             self.counts["braking"] += 1

@@ -16,7 +16,8 @@ Plain functions on plain data, no solver inside:
 - `select_guided_first` (objective 'guidance'): the guided plans compared by the J_select of the
   guidance trajectory each follows, the unguided plans only when no guided plan is feasible;
 - `select_choice_first`: the plan of the guidance's own choice whenever it is feasible, the
-  others by `select_guided_first` only when it is not.
+  others by `select_guided_first` only when it is not; `choice_decides`: whether that plan
+  is chosen already, whatever the planners still solving bring.
 """
 from __future__ import annotations
 
@@ -138,11 +139,24 @@ def select_choice_first(candidates: list[Candidate], previous_cls: int | None,
     so the guidance's choice has been made sticky once; discounting the class selected last a
     second time kept the robot in a way the guidance had left (random-16, docs/tmpc.md). The
     factor still decides among the other classes when the choice's plan is not feasible."""
+    c = _choice(candidates, choice_cls)
+    return c if c is not None else select_guided_first(candidates, previous_cls, consistency_factor)
+
+
+def _choice(candidates: list[Candidate], choice_cls: int | None) -> Candidate | None:
     if choice_cls is not None and choice_cls != UNGUIDED_CLASS:
         for c in candidates:
             if c.cls == choice_cls and c.feasible and np.isfinite(c.objective):
                 return c
-    return select_guided_first(candidates, previous_cls, consistency_factor)
+    return None
+
+
+def choice_decides(candidates: list[Candidate], choice_cls: int | None) -> Candidate | None:
+    """The candidate that `select_clear_first` with `select_choice_first` picks whatever other
+    candidates come: the guidance's choice when its plan is clear (then it is among the clear
+    ones, and the choice wins among them). None: the others may decide. With it a controller
+    sends the command before the rest of its planners have answered."""
+    return _choice([c for c in candidates if c.clear], choice_cls)
 
 
 def select_clear_first(candidates: list[Candidate], previous_cls: int | None,

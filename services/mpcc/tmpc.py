@@ -17,7 +17,9 @@ interface as `Mpcc`, so the MPCC node runs either.
   plan's `guidance_id` is what the guidance planner's consistency sees next
   (guidance config `consistency_from_plan`).
 - None feasible: the braking plan (services/mpcc/braking.py) along the last plan sent.
-- Zenoh workers instead (`tmpc.remote_workers`, a placement's choice): services/mpcc/tmpc_remote.py.
+- Zenoh workers instead (`tmpc.remote_workers`, a placement's choice): services/mpcc/tmpc_remote.py;
+  there the command goes out once the plan of the guidance's choice is clear
+  (`tmpc.command_when_decided`, `selection.choice_decides`) and `finish()` does the rest.
 - Parallel: CasADi Function calls hold the GIL (docs/tmpc.md), so threads would solve one after
   the other; the planners are spread over `tmpc.workers` worker processes (services/mpcc/
   tmpc_worker.py, started with subprocess) plus this process, which solves its own share while
@@ -51,7 +53,7 @@ from services.mpcc.config import MpccConfig
 from services.mpcc.core import Mpcc, MpccResult, path_heading_rad
 from services.mpcc.model import Rollout
 from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
-                                     common_objective, select_choice_first,
+                                     choice_decides, common_objective, select_choice_first,
                                      select_clear_first, select_guided_first, select_plan)
 
 FEASIBLE = ("ok", "escape")
@@ -122,31 +124,34 @@ class PlannerBank:
         return self._ref[1]
 
     def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
-        out = []
-        ref = self._reference(pb.path)
-        for i, planner in self.planners.items():
-            if i == self.unguided:
+        """Every planner's outcome for `pb`, in index order (one not solved this update left out)."""
+        return [o for o in (self.solve_one(pb, i) for i in self.indices) if o is not None]
+
+    def solve_one(self, pb: TickProblem, i: int) -> PlannerOutcome | None:
+        """Planner i's outcome for `pb`; None when it has nothing to follow this update."""
+        planner = self.planners[i]
+        if i == self.unguided:
+            guidance, cls = None, UNGUIDED_CLASS
+        else:
+            j = pb.assignment.get(i, -1)
+            if j == CONTINUE:
                 guidance, cls = None, UNGUIDED_CLASS
+            elif pb.guidance is None or j < 0:
+                return None
             else:
-                j = pb.assignment.get(i, -1)
-                if j == CONTINUE:
-                    guidance, cls = None, UNGUIDED_CLASS
-                elif pb.guidance is None or j < 0:
-                    continue
-                else:
-                    guidance = dataclasses.replace(pb.guidance, selected=j)
-                    cls = int(pb.guidance.ids[j])
-            r = planner.step(pb.state, pb.predictions, pb.path, guidance, pb.now_s)
-            common = math.inf
-            if r.status in FEASIBLE and ref is not None:
-                common = common_objective(r.plan.states, r.plan.inputs, ref, float(pb.path.v_ref_mps),
-                                          self.config.weights)
-            if i != self.unguided and r.method != "guidance":
-                cls = UNGUIDED_CLASS   # the guidance was not usable: it planned as LMPCC
-            out.append(PlannerOutcome(i, cls, r.method, r.status, r.plan.states, r.plan.inputs,
-                                      float(r.extra.get("objective", math.inf)), common,
-                                      float(r.compute_ms), float(r.extra.get("solve_ms", 0.0))))
-        return out
+                guidance = dataclasses.replace(pb.guidance, selected=j)
+                cls = int(pb.guidance.ids[j])
+        r = planner.step(pb.state, pb.predictions, pb.path, guidance, pb.now_s)
+        common = math.inf
+        ref = self._reference(pb.path)
+        if r.status in FEASIBLE and ref is not None:
+            common = common_objective(r.plan.states, r.plan.inputs, ref, float(pb.path.v_ref_mps),
+                                      self.config.weights)
+        if i != self.unguided and r.method != "guidance":
+            cls = UNGUIDED_CLASS   # the guidance was not usable: it planned as LMPCC
+        return PlannerOutcome(i, cls, r.method, r.status, r.plan.states, r.plan.inputs,
+                              float(r.extra.get("objective", math.inf)), common,
+                              float(r.compute_ms), float(r.extra.get("solve_ms", 0.0)))
 
 
 # ---------------------------------------------------------------- worker processes (framing)
@@ -286,10 +291,11 @@ class PlannerPool:
         for w in self.workers:
             w.receive()
 
-    def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
+    def solve(self, pb: TickProblem, decided=None) -> list[PlannerOutcome]:
         """Every planner's outcome; `last_ms` the update's parts [ms]: `send` (pickling and
         writing the problem to the workers), `local` (this process's share), `wait` (for the
-        workers' answers after that, reading them included)."""
+        workers' answers after that, reading them included). `decided` is not used: here every
+        update waits for every planner, so that the lockstep's step time is the whole step."""
         t0 = time.perf_counter()
         for w in self.workers:
             w.send(("solve", pb))
@@ -357,6 +363,13 @@ class Tmpc:
 
     def close(self) -> None:
         self.pool.close()
+
+    def finish(self) -> None:
+        """After the command of `step` is out: the work of that update it did not wait for (the
+        Zenoh pool's remaining planners, tmpc_remote.RemotePool.finish); nothing otherwise."""
+        finish = getattr(self.pool, "finish", None)
+        if finish is not None:
+            finish()
 
     def attach(self, ask) -> None:
         """With Zenoh workers: the node's `ask(msg, timeout_s)` (tmpc_remote.RemotePool)."""
@@ -427,16 +440,24 @@ class Tmpc:
             # own warm start (Guidance-MPCC's single MPCC does), beside the unguided planner,
             # whose warm start may lie in another way past the pedestrians
             assignment = {self._sel.planner: CONTINUE}
-        outcomes = self.pool.solve(TickProblem(state, predictions, path, g, assignment, now_s))
+        mode = self.config.tmpc.objective
+        candidates = lambda outs: [  # noqa: E731
+            Candidate(o.planner, o.cls, o.feasible, self._objective(o, g, mode), o,
+                      clear=o.status == "ok") for o in outs]
+        select = select_guided_first if mode == "guidance" else select_plan
+        decided = None
+        if mode == "guidance" and g is not None and self.config.tmpc.follow_guidance_choice:
+            choice_cls = int(g.ids[g.selected])
+            select = functools.partial(select_choice_first, choice_cls=choice_cls)
+            if self.config.tmpc.command_when_decided:
+                # the command need not wait for the other planners once the choice's plan is clear
+                decided = lambda outs: choice_decides(candidates(outs), choice_cls) is not None  # noqa: E731
+        pb = TickProblem(state, predictions, path, g, assignment, now_s)
+        outcomes = self.pool.solve(pb, decided)
         self.timings_ms["mpcc_solve"].extend(o.step_ms for o in outcomes)
         for part, ms in getattr(self.pool, "last_ms", {}).items():
             self.timings_ms.setdefault(f"mpcc_{part}", []).append(ms)
-        mode = self.config.tmpc.objective
-        cands = [Candidate(o.planner, o.cls, o.feasible, self._objective(o, g, mode), o,
-                           clear=o.status == "ok") for o in outcomes]
-        select = select_guided_first if mode == "guidance" else select_plan
-        if mode == "guidance" and g is not None and self.config.tmpc.follow_guidance_choice:
-            select = functools.partial(select_choice_first, choice_cls=int(g.ids[g.selected]))
+        cands = candidates(outcomes)
         best = select_clear_first(cands, self._sel.cls, self.config.tmpc.consistency_factor,
                                   select)
         extra["planners"] = len(outcomes)

@@ -4,7 +4,9 @@
 (a `TmpcProblem`, through the `ask` the MPCC node attaches: a Zenoh query to every worker,
 common/runtime/queries.py), solves the controller's own planners (`tmpc.local_planners`)
 meanwhile, then takes the workers' answers (`TmpcPlans`) that came by `tmpc.remote_deadline_s`
-after sending. An answer is used only for the update it was computed for (its `controller` and
+after sending. With `tmpc.command_when_decided` the controller's planner 0 solves first, and
+when its plan decides the selection the update returns at once: the problem goes to the workers
+and the other own planners solve after the command (`finish`), docs/tmpc.md. An answer is used only for the update it was computed for (its `controller` and
 `tick` are the update's); a late one is dropped by the transport, a malformed one (bad planner
 index, a feasible plan that is not finite, lists that disagree) is dropped, counted and logged
 once. A worker that does not answer in time has its planners count as not solved in that
@@ -117,12 +119,17 @@ class RemotePool:
         self._ask = None
         self.last_ms: dict[str, float] = {}
         self._lost_now = len(self.workers)
+        self._rest: tuple | None = None   # (problem, planners) left to solve after an early return
+        self._open: list = []             # (Asking, sent, tick) of early returns, until their end
+        self.decided_early = 0
 
     def attach(self, ask) -> None:
         """`ask(msg, timeout_s) -> Asking` (common/runtime/queries.py), from the node's tick."""
         self._ask = ask
 
     def reset(self) -> None:
+        self._rest = None
+        self._open.clear()
         self.local.reset()
         self.controller = uuid.uuid4().hex[:12]
 
@@ -134,39 +141,104 @@ class RemotePool:
             self._logged.add(reason)
             log.warning("tmpc: dropped an answer of worker %s: %s", name, reason)
 
-    def solve(self, pb: TickProblem) -> list[PlannerOutcome]:
+    def solve(self, pb: TickProblem, decided=None) -> list[PlannerOutcome]:
+        """The outcomes of this update. Without `decided`, the problem goes to the workers, this
+        process solves its own planners meanwhile, then takes the answers that came by the
+        deadline. With `decided(outcomes) -> bool` (Tmpc: the plan of the guidance's choice is
+        clear, so no other plan can be selected), this process's first planner (planner 0, the
+        choice's) solves first, alone on the CPU: once it decides, the update returns at once
+        and `finish()` (after the command is out) sends the problem to the workers and solves
+        this process's other planners, so that every planner solves every update as in one that
+        waited; the answers are counted when their query ends (`_settle`), not used. When it
+        does not decide, the update goes on as without `decided`, the workers asked after it."""
+        self.finish()
+        self._settle()
         self.tick += 1
         t0 = time.perf_counter()
-        sent_mono = time.monotonic()
-        asking = None
-        if self._ask is not None and self.workers:
-            msg = problem_message(pb, self.controller, self.tick, self.deadline_s,
-                                  self.config.tmpc.guided_planners)
-            try:
-                asking = self._ask(msg, self.deadline_s)
-            except Exception as exc:  # noqa: BLE001 - the controller decides without workers
-                self._drop("-", f"ask failed: {type(exc).__name__}: {exc}")
+        out: list[PlannerOutcome] = []
+        rest = list(self.local.indices)
+        if decided is not None and rest:
+            o = self.local.solve_one(pb, rest.pop(0))
+            if o is not None:
+                out.append(o)
+            if decided(out):
+                self._rest = (pb, rest)
+                self.decided_early += 1
+                self.last_ms = {"send": 0.0, "local": (time.perf_counter() - t0) * 1e3, "wait": 0.0}
+                return out
         t1 = time.perf_counter()
-        out = self.local.solve(pb)
+        sent_mono = time.monotonic()
+        asking = self._send(pb)
         t2 = time.perf_counter()
-        have = {o.planner for o in out}
-        answered = set()
+        out.extend(o for o in (self.local.solve_one(pb, i) for i in rest) if o is not None)
+        t3 = time.perf_counter()
         if asking is not None:
-            for msg, arrived in asking.wait(self.deadline_s - (t2 - t0)):
-                if msg.controller != self.controller or msg.tick != self.tick:
-                    self.stale += 1     # never used for another update than its own
-                    self._drop(msg.worker, "an answer for another update")
-                    continue
-                try:
-                    got = outcomes_from_plans(msg, self.n_planners, self.config.horizon_steps)
-                except ValueError as exc:
-                    self._drop(msg.worker, str(exc))
-                    continue
-                answered.add(msg.worker)
-                st = self.stats.get(msg.worker)
-                if st is not None:
-                    st.answered += 1
-                    st.wait_ms.append((arrived - sent_mono) * 1e3)   # its round trip
+            out.extend(self._account(asking.wait(self.deadline_s - (t3 - t1)), sent_mono, self.tick,
+                                     {o.planner for o in out}))
+        else:
+            self._lost_now = len(self.workers)
+        t4 = time.perf_counter()
+        self.last_ms = {"send": (t2 - t1) * 1e3, "local": (t1 - t0 + t3 - t2) * 1e3,
+                        "wait": (t4 - t3) * 1e3}
+        return sorted(out, key=lambda o: o.planner)
+
+    def _send(self, pb: TickProblem):
+        """The update's problem to every worker: an `Asking`, None without workers."""
+        if self._ask is None or not self.workers:
+            return None
+        msg = problem_message(pb, self.controller, self.tick, self.deadline_s,
+                              self.config.tmpc.guided_planners)
+        try:
+            return self._ask(msg, self.deadline_s)
+        except Exception as exc:  # noqa: BLE001 - the controller decides without workers
+            self._drop("-", f"ask failed: {type(exc).__name__}: {exc}")
+            return None
+
+    def finish(self) -> None:
+        """After an update that returned early (its command is out): its problem to the workers,
+        and this process's other planners solve it, so that every planner's next solve starts
+        where it would have. Nothing to do otherwise."""
+        if self._rest is None:
+            return
+        pb, rest = self._rest
+        self._rest = None
+        sent_mono = time.monotonic()
+        asking = self._send(pb)
+        if asking is not None:
+            self._open.append((asking, sent_mono, self.tick))
+        else:
+            self._lost_now = len(self.workers)
+        for i in rest:
+            self.local.solve_one(pb, i)
+
+    def _settle(self) -> None:
+        """The workers' answers to the updates that returned early, once each query has ended
+        (every worker answered, or its deadline passed): counted as in an update that waited."""
+        while self._open and self._open[0][0].done.is_set():
+            asking, sent_mono, tick = self._open.pop(0)
+            self._account(asking.wait(0.0), sent_mono, tick, None)
+
+    def _account(self, answers: list, sent_mono: float, tick: int, have: set | None) -> list:
+        """The usable outcomes of update `tick`'s answers (none kept with `have` None), each
+        worker counted as answered, late or dropped."""
+        out = []
+        answered = set()
+        for msg, arrived in answers:
+            if msg.controller != self.controller or msg.tick != tick:
+                self.stale += 1     # never used for another update than its own
+                self._drop(msg.worker, "an answer for another update")
+                continue
+            try:
+                got = outcomes_from_plans(msg, self.n_planners, self.config.horizon_steps)
+            except ValueError as exc:
+                self._drop(msg.worker, str(exc))
+                continue
+            answered.add(msg.worker)
+            st = self.stats.get(msg.worker)
+            if st is not None:
+                st.answered += 1
+                st.wait_ms.append((arrived - sent_mono) * 1e3)   # its round trip
+            if have is not None:
                 for o in got:
                     if o.planner not in have:       # the first answer for a planner counts
                         have.add(o.planner)
@@ -175,9 +247,7 @@ class RemotePool:
             if w not in answered:
                 self.stats[w].late += 1
         self._lost_now = sum(w not in answered for w in self.workers)
-        t3 = time.perf_counter()
-        self.last_ms = {"send": (t1 - t0) * 1e3, "local": (t2 - t1) * 1e3, "wait": (t3 - t2) * 1e3}
-        return sorted(out, key=lambda o: o.planner)
+        return out
 
     @property
     def lost(self) -> int:
@@ -185,11 +255,15 @@ class RemotePool:
         return self._lost_now
 
     def diagnostics(self) -> dict:
-        """Per worker (by name): answers used, late, dropped, and the round trip p50/max [ms]
-        of its answers (the last 200)."""
+        """Per worker (by name): answers in time (used, or not needed in an update the
+        guidance's choice decided first), late, dropped, and the round trip p50/max [ms] of its
+        answers (the last 200); `decided_early`: the updates sent before the workers answered, and
+        `queries_open` those of them whose query has not ended yet."""
+        self._settle()
         out = {"worker_answered": {}, "worker_late": {}, "worker_dropped": {},
                "worker_wait_ms_p50": {}, "worker_wait_ms_max": {},
-               "answers_malformed": self.malformed, "answers_stale": self.stale}
+               "answers_malformed": self.malformed, "answers_stale": self.stale,
+               "decided_early": self.decided_early, "queries_open": len(self._open)}
         for w, st in self.stats.items():
             out["worker_answered"][w] = st.answered
             out["worker_late"][w] = st.late

@@ -40,9 +40,9 @@ def _workers(tmp_path, workers: dict, controller_port_ep: str):
     return ServiceGroup(specs, fresh_namespace("tmpcw"), tmp_path / "logs")
 
 
-def _controller_sim(names, deadline_s: float, scenario: str = "headon-2") -> LockstepSim:
+def _controller_sim(names, deadline_s: float, scenario: str = "headon-2", tmpc=None) -> LockstepSim:
     overrides = {"mpcc": {"planner": "tmpc", "tmpc": {
-        "remote_workers": list(names), "remote_deadline_s": deadline_s}}}
+        "remote_workers": list(names), "remote_deadline_s": deadline_s, **(tmpc or {})}}}
     return LockstepSim(load_scenario(scenario), "tmpc", overrides=overrides)
 
 
@@ -68,8 +68,8 @@ class _Run:
             tick(ctx)
             self.tick_s.append(time.perf_counter() - t0)
 
-        def kept_solve(pb):
-            out = solve(pb)
+        def kept_solve(pb, decided=None):
+            out = solve(pb, decided)
             self.outcomes.append({o.planner for o in out})
             return out
 
@@ -105,14 +105,18 @@ def _client(group: ServiceGroup, ep: str) -> Client:
     return Client(group.client_options(listen=(ep,)), group.namespace)
 
 
-def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(tmp_path, monkeypatch,
-                                                                               controller_ep):
+@pytest.mark.parametrize("when_decided", [False, True], ids=["waiting", "command_when_decided"])
+def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(
+        tmp_path, monkeypatch, controller_ep, when_decided):
+    """Waiting for the answers (command_when_decided false) an update ends at the deadline;
+    by default, the guidance's choice being clear on this road, the command goes out before."""
     delay_s, deadline_s = 1.0, 0.3
     group = _workers(tmp_path, {"w_slow": ([1], SLOW, {"delay_s": delay_s}),
                                 "w_fast": ([2, 3], None, {})}, controller_ep)
     with group, _client(group, controller_ep) as client:
         _wait_alive(client, ["w_slow", "w_fast"])
-        sim = _controller_sim(["w_slow", "w_fast"], deadline_s)
+        sim = _controller_sim(["w_slow", "w_fast"], deadline_s,
+                              tmpc={"command_when_decided": when_decided})
         # `gmpcc monitor` beside the run: each worker's own timing from its diagnostics
         eps = [a for ep in group.listen_endpoints() for a in ("-e", ep)]
         monitor = subprocess.Popen(gmpcc_cmd("monitor", "--json", "--period", "1", "--count", "8",
@@ -121,6 +125,9 @@ def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(t
         try:
             run = _Run(sim, client, monkeypatch)
             result = sim.run(0, stop_at_s=4.0)
+            # the updates sent before the answers count them when their query ends: wait for
+            # the last one's deadline
+            time.sleep(deadline_s + 0.2)
             diag = run.node.diagnostics_extra()
         finally:
             sim.close()
@@ -147,9 +154,21 @@ def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(t
     assert max(run.tick_s) < delay_s, max(run.tick_s)
     assert diag["worker_late"]["w_slow"] == n and diag["worker_answered"]["w_slow"] == 0
     assert all(1 not in used for used in run.outcomes)
-    assert {0, 4} <= set.union(*run.outcomes)          # the controller's own planners
-    assert diag["worker_answered"]["w_fast"] >= 0.8 * n, diag
     assert diag["answers_stale"] == 0 and diag["answers_malformed"] == 0
+    print(f"LATE-WORKER when_decided={when_decided}: {n} updates, {diag['decided_early']} "
+          f"decided early, tick p50 {np.median(run.tick_s) * 1e3:.1f} ms, max "
+          f"{max(run.tick_s) * 1e3:.1f} ms, w_fast answered {diag['worker_answered']['w_fast']}")
+    if not when_decided:
+        # each update waited for the slow worker up to the deadline, then went on
+        assert diag["decided_early"] == 0 and np.median(run.tick_s) >= deadline_s
+        assert {0, 4} <= set.union(*run.outcomes)          # the controller's own planners
+        assert diag["worker_answered"]["w_fast"] >= 0.8 * n, diag
+    else:
+        # the command of every update went out once planner 0's plan was clear: none waited
+        # for the deadline (the controller's other planner solved after it, in the same tick)
+        assert diag["decided_early"] == n and max(run.tick_s) < deadline_s
+        assert all(used == {0} for used in run.outcomes)
+        assert diag["worker_answered"]["w_fast"] >= 0.5 * n, diag
 
 
 def test_a_killed_worker_does_not_stop_the_controller(tmp_path, monkeypatch, controller_ep):
@@ -168,6 +187,7 @@ def test_a_killed_worker_does_not_stop_the_controller(tmp_path, monkeypatch, con
         try:
             run = _Run(sim, client, monkeypatch, on_tick)
             result = sim.run(0, stop_at_s=5.0)
+            time.sleep(1.0 + 0.2)    # the last query's deadline (see above)
             diag = run.node.diagnostics_extra()
         finally:
             sim.close()
@@ -184,25 +204,34 @@ def test_a_killed_worker_does_not_stop_the_controller(tmp_path, monkeypatch, con
     assert all(1 not in used for used in run.outcomes[k + 1:])
 
 
-def test_answers_in_time_give_the_lockstep_motion(tmp_path, monkeypatch, controller_ep):
+@pytest.mark.parametrize("when_decided", [False, True], ids=["waiting", "command_when_decided"])
+def test_answers_in_time_give_the_lockstep_motion(tmp_path, monkeypatch, controller_ep, when_decided):
     """The same planners split over two Zenoh workers and the controller, every answer in time
-    (a deadline far beyond a solve): the same run as the lockstep simulation's own pool."""
+    (a deadline far beyond a solve): the same run as the lockstep simulation's own pool, whether
+    each update waits for the answers or sends its command once the guidance's choice is clear."""
     group = _workers(tmp_path, {"w_a": ([1], None, {}), "w_b": ([2, 3], None, {})}, controller_ep)
     with group, _client(group, controller_ep) as client:
         _wait_alive(client, ["w_a", "w_b"])
-        sim = _controller_sim(["w_a", "w_b"], 10.0)
+        sim = _controller_sim(["w_a", "w_b"], 10.0, tmpc={"command_when_decided": when_decided})
         try:
             run = _Run(sim, client, monkeypatch)
             remote = sim.run(0)
+            n = run.node.counts["planned"]
+            # the answers to an update sent early are counted once its query ends
+            wait_until(lambda: run.node.diagnostics_extra()["queries_open"] == 0, 10.0, 0.05,
+                       "the end of the last queries")
             diag = run.node.diagnostics_extra()
         finally:
             sim.close()
             sim.planners.close()
     run.commands_every_tick()
-    n = run.node.counts["planned"]
     assert diag["worker_late"] == {"w_a": 0, "w_b": 0}, diag
     assert diag["worker_answered"] == {"w_a": n, "w_b": n}
-    assert sum(1 in used for used in run.outcomes) > 0.1 * n   # the remote planner solved
+    if when_decided:
+        assert diag["decided_early"] >= 0.9 * n, diag
+    else:
+        assert diag["decided_early"] == 0
+        assert sum(1 in used for used in run.outcomes) > 0.1 * n   # the remote planner solved
     lock, lsim = run_once(load_scenario("headon-2"), "tmpc", 0)
     lsim.close()
     lsim.planners.close()

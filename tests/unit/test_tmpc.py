@@ -13,7 +13,7 @@ from common.messages import MpccPlan, PedestrianPredictions, ReferencePath, Robo
 from common import keys
 from common.runtime.node import Bus, BusContext
 from services.mpcc.config import load_config
-from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories,
+from services.mpcc.selection import (UNGUIDED_CLASS, Candidate, assign_trajectories, choice_decides,
                                      common_objective, select_choice_first, select_clear_first,
                                      select_guided_first, select_plan)
 from services.mpcc.tmpc import PlannerOutcome, Tmpc
@@ -92,6 +92,27 @@ def test_the_guidances_choice_wins_when_feasible_and_the_factor_decides_among_th
     d = [Candidate(0, 5, True, 8.0, clear=False), Candidate(1, 3, True, 10.0, clear=True)]
     assert select_clear_first(d, 5, 0.75, lambda *a: select_choice_first(*a, choice_cls=5)).cls == 3
     assert load_config().tmpc.follow_guidance_choice is True
+
+
+def test_the_choice_decides_only_when_its_plan_is_clear_and_then_whatever_else_comes():
+    """`choice_decides` on part of the candidates gives the plan the whole selection picks,
+    whatever the others are; while the choice's plan is not clear (or not feasible) it gives
+    None, since another class's clear plan would win."""
+    choice = Candidate(0, 5, True, 8.0, clear=True)
+    assert choice_decides([choice], 5) is choice
+    choose = lambda cs: select_clear_first(cs, 3, 0.75,  # noqa: E731
+                                           lambda *a: select_choice_first(*a, choice_cls=5))
+    for rest in ([], [Candidate(1, 3, True, 1.0)], [Candidate(4, UNGUIDED_CLASS, True, 0.1)],
+                 [Candidate(1, 3, True, 1.0), Candidate(2, 7, True, 0.5, clear=False)]):
+        assert choose([choice, *rest]) is choice
+    for cands in ([Candidate(0, 5, True, 8.0, clear=False)], [Candidate(0, 5, False, 8.0)],
+                  [Candidate(0, 5, True, float("inf"))], [Candidate(4, UNGUIDED_CLASS, True, 1.0)],
+                  [Candidate(0, 3, True, 8.0)]):
+        assert choice_decides(cands, 5) is None
+    # not clear: another class's clear plan wins, so it could not have been decided
+    late = Candidate(1, 3, True, 10.0)
+    assert choose([Candidate(0, 5, True, 8.0, clear=False), late]) is late
+    assert choice_decides([choice], UNGUIDED_CLASS) is None and choice_decides([choice], None) is None
 
 
 def test_a_clear_plan_beats_an_escape_of_a_better_ranked_class():
@@ -197,7 +218,7 @@ def test_none_feasible_brakes_along_the_last_selected_plan():
         assert first.status == "ok" and first.method == "lmpcc"   # no guidance: the unguided plan
         n = tm.N
 
-        def infeasible(pb):
+        def infeasible(pb, decided=None):
             return [PlannerOutcome(i, UNGUIDED_CLASS, "lmpcc", "braking:infeasible",
                                    np.zeros((n + 1, 5)), np.zeros((n, 2)), 1.0, 1.0, 1.0, 1.0)
                     for i in range(2)]
@@ -224,7 +245,7 @@ def test_without_guidance_the_last_selected_guided_planner_goes_on_as_lmpcc():
         try:
             seen = []
             solve = tm.pool.solve
-            tm.pool.solve = lambda pb: (seen.append(dict(pb.assignment)), solve(pb))[1]
+            tm.pool.solve = lambda pb, decided=None: (seen.append(dict(pb.assignment)), solve(pb))[1]
             tm._sel.planner, tm._sel.cls = 1, 7      # guided planner 1's plan (class 7) was sent
             state = RobotState(stamp_s=0.0, x_m=0.0, y_m=0.0, heading_rad=0.0, v_mps=1.5)
             r = tm.step(state, _empty(0.0), ROAD, None, 0.0)     # no guidance at all
@@ -401,7 +422,7 @@ def test_planners_turning_to_the_path_turn_the_robot_at_rest():
         assert math.cos(states[-1, 2]) > math.cos(states[0, 2])
         # an infeasible answer of every planner: braking without a turn (the old fallback)
         n = tm.N
-        tm.pool.solve = lambda pb: [PlannerOutcome(i, UNGUIDED_CLASS, "lmpcc", "braking:infeasible",
+        tm.pool.solve = lambda pb, decided=None: [PlannerOutcome(i, UNGUIDED_CLASS, "lmpcc", "braking:infeasible",
                                                    np.zeros((n + 1, 5)), np.zeros((n, 2)),
                                                    1.0, 1.0, 1.0, 1.0) for i in range(2)]
         r = tm.step(RobotState(stamp_s=0.05, x_m=10.0, y_m=-2.0, heading_rad=math.pi - 0.3,

@@ -4,6 +4,11 @@ plan are dropped and counted; a good one is used; a worker without an answer cou
 the worker's planners are checked at start (ConfigError naming the option)."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import threading
+
 import numpy as np
 import pytest
 
@@ -13,7 +18,8 @@ from common.messages import ReferencePath, RobotState, TmpcPlans
 from services.mpcc.config import load_config
 from services.mpcc.tmpc import PlannerOutcome, TickProblem
 from services.mpcc.tmpc_remote import RemotePool, plans_message, problem_message
-from services.mpcc_worker.node import worker_planners
+from services.mpcc_worker.node import build_node as build_worker, worker_planners
+from tests.conftest import ROOT
 
 N = 40
 ROAD = ReferencePath(0.0, 4.0, 1.5, np.array([[0.0, 0.0], [30.0, 0.0]]))
@@ -67,6 +73,81 @@ def test_answers_checked_and_only_this_updates_used():
     assert d["worker_answered"] == {"w1": 1, "w2": 0}
     assert d["worker_late"] == {"w1": 0, "w2": 1} and d["worker_dropped"]["w2"] == 2
     assert pool.lost == 1
+
+
+class _OpenAsking(_Asking):
+    """A query whose end the test sets (`done`), as Zenoh's at the last answer or deadline."""
+
+    def __init__(self, answers):
+        super().__init__(answers)
+        self.done = threading.Event()
+
+
+def test_the_command_goes_out_before_the_workers_are_asked_when_planner_0_decides():
+    """With `decided`, planner 0 solves first, alone: when it decides, `solve` returns its
+    outcome and nothing else has run; `finish` (after the command) asks the workers and solves
+    the unguided planner; the answers are counted once the query ends, never used. When it does
+    not decide, the workers are asked after it and waited for as without `decided`."""
+    config = load_config(planner="tmpc", tmpc={"remote_workers": ["w1"], "local_planners": [0, 4]})
+    pool = RemotePool(config, WorldConfig(), 5, 4)
+    pb = TickProblem(RobotState(0.0, 0.0, 0.0, 0.0, 1.5), None, ROAD, None, {0: 0}, 0.0)
+    events, askings = [], []
+    pool.local.solve_one = lambda _pb, i: (events.append(f"solve {i}"), _outcome(i))[1]
+
+    def ask(msg, _timeout_s):
+        events.append("ask")
+        askings.append(_OpenAsking([plans_message([_outcome(1)], msg, "w1", N)]))
+        return askings[-1]
+
+    pool.attach(ask)
+    out = pool.solve(pb, decided=lambda outs: [o.planner for o in outs] == [0])
+    assert [o.planner for o in out] == [0] and events == ["solve 0"]
+    pool.finish()
+    assert events == ["solve 0", "ask", "solve 4"]
+    d = pool.diagnostics()
+    assert d["decided_early"] == 1 and d["queries_open"] == 1 and d["worker_answered"]["w1"] == 0
+    askings[-1].done.set()                          # the worker answered: the query ends
+    d = pool.diagnostics()
+    assert d["queries_open"] == 0 and d["worker_answered"] == {"w1": 1}
+    assert d["worker_late"] == {"w1": 0}
+    # not decided by planner 0: the workers are asked then, their answer used
+    events.clear()
+    out = pool.solve(pb, decided=lambda outs: False)
+    assert events == ["solve 0", "ask", "solve 4"]
+    assert [o.planner for o in out] == [0, 1, 4]
+    pool.finish()                                   # nothing left to do
+    assert events == ["solve 0", "ask", "solve 4"] and pool.diagnostics()["decided_early"] == 1
+    # without `decided` (no guidance, or command_when_decided false) the workers go first
+    events.clear()
+    assert [o.planner for o in pool.solve(pb)] == [0, 1, 4]
+    assert events == ["ask", "solve 0", "solve 4"]
+    # an update left unfinished is finished before the next one starts
+    events.clear()
+    pool.solve(pb, decided=lambda outs: True)
+    pool.solve(pb)
+    assert events == ["solve 0", "ask", "solve 4", "ask", "solve 0", "solve 4"]
+    assert load_config().tmpc.command_when_decided is True
+
+
+def test_a_workers_nice_lowers_its_threads_priority_and_bad_values_are_refused():
+    """`nice` is applied by build_node, before the runner starts the serve and Zenoh threads,
+    which inherit it (a thread's own priority on Linux, read by its id)."""
+    code = ("import os, threading\n"
+            "from services.mpcc_worker.node import build_node\n"
+            "build_node(planners=[1], nice=7)\n"
+            "seen = []\n"
+            "t = threading.Thread(target=lambda: seen.append("
+            "os.getpriority(os.PRIO_PROCESS, threading.get_native_id())))\n"
+            "t.start(); t.join()\n"
+            "print(os.getpriority(os.PRIO_PROCESS, 0), seen[0])\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    assert out.stdout.split() == [str(before + 7)] * 2, out.stdout
+    for bad in (-1, 20, 2.5, True, "10"):
+        with pytest.raises(ConfigError, match="nice"):
+            build_worker(planners=[1], nice=bad)
 
 
 def test_problem_message_carries_the_assignment():
