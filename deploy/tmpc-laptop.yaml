@@ -34,4 +34,4 @@ services:
     module: services.mpcc_worker.node:build_node
     listen: [tcp/10.213.0.2:7456, tcp/127.0.0.1:7456]
     config: ../services/mpcc/mpcc.yaml    # the MPCC's own config: the same planners
-    options: {planners: [2, 3]}
+    options: {planners: [2, 3], nice: 10}   # below the services on the command's path

@@ -39,10 +39,10 @@ services:
     module: services.mpcc_worker.node:build_node
     listen: [tcp/127.0.0.1:7455]
     config: ../services/mpcc/mpcc.yaml    # the MPCC's own config: the same planners
-    options: {planners: [1]}
+    options: {planners: [1], nice: 10}   # below the services on the command's path
   mpcc_worker_b:
     host: local
     module: services.mpcc_worker.node:build_node
     listen: [tcp/127.0.0.1:7456]
     config: ../services/mpcc/mpcc.yaml
-    options: {planners: [2, 3]}
+    options: {planners: [2, 3], nice: 10}   # below the services on the command's path

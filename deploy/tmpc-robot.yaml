@@ -41,4 +41,4 @@ services:
     module: services.mpcc_worker.node:build_node
     listen: [tcp/10.213.0.1:7455, tcp/127.0.0.1:7455]
     config: ../services/mpcc/mpcc.yaml    # the MPCC's own config: the same planners
-    options: {planners: [1]}
+    options: {planners: [1], nice: 10}   # below the services on the command's path

@@ -13,6 +13,7 @@ MPCC config is the controller's own (the same mpcc.yaml): every planner is the s
 """
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -98,9 +99,20 @@ def worker_planners(config: MpccConfig, planners, worker_index, worker_count) ->
 
 
 def build_node(config_path: str | None = None, world: WorldConfig | None = None, *,
-               planners=None, worker_index=None, worker_count=None, **overrides) -> MpccWorkerNode:
+               planners=None, worker_index=None, worker_count=None, nice: int = 0,
+               **overrides) -> MpccWorkerNode:
     """A planner worker from the MPCC config (default services/mpcc/mpcc.yaml, top-level
-    `overrides` on it) and its planners; a bad value raises ConfigError naming the field."""
+    `overrides` on it) and its planners; a bad value raises ConfigError naming the field.
+
+    `nice` (0-19, os.nice) lowers this process's CPU priority before its threads start: on a
+    computer it shares with the services on the command's path (the controller, the guidance
+    planner, the bridge), a worker then takes only the CPU they leave. Its plans are needed
+    only when the plan of the guidance's choice is not clear (tmpc.command_when_decided)."""
+    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
+        raise ConfigError("nice", f"expected an integer 0..19, got {nice!r}")
     config = load_config(config_path, **overrides)
-    return MpccWorkerNode(config, world or WorldConfig(),
+    node = MpccWorkerNode(config, world or WorldConfig(),
                           worker_planners(config, planners, worker_index, worker_count))
+    if nice:
+        os.nice(nice)   # this thread's; the serve and Zenoh threads started later inherit it
+    return node
