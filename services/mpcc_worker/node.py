@@ -10,6 +10,7 @@ the controller's deadline (`late`: the controller has dropped those).
 Which planners: `planners: [1, 3]` (indices: 0 .. K-1 guided, K the unguided one; see
 docs/tmpc.md), or `worker_index` and `worker_count` (planner i to worker i mod count). The
 MPCC config is the controller's own (the same mpcc.yaml): every planner is the same MPCC.
+`nice: 10` (build_node) lowers its CPU priority below the services on the command's path.
 """
 from __future__ import annotations
 
