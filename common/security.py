@@ -56,9 +56,11 @@ WRITERS: dict[str, tuple[str, ...]] = {
 # Zenoh's access-control message kinds (1.10)
 WRITE_MESSAGES = ("put", "delete")
 TOKEN_MESSAGES = ("liveliness_token",)
+# a reply is allowed only where its key says who answers: a token's on its holder's alive key,
+# a planner worker's on its own tmpc/solve/<name> (so no worker answers in another's name)
 READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query",
-                 "query", "reply")
-ALL_MESSAGES = (*WRITE_MESSAGES, *TOKEN_MESSAGES, *READ_MESSAGES, "declare_queryable")
+                 "query")
+ALL_MESSAGES = (*WRITE_MESSAGES, *TOKEN_MESSAGES, *READ_MESSAGES, "declare_queryable", "reply")
 
 
 def diag_key(service: str) -> str:

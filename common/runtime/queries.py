@@ -2,7 +2,8 @@
 common/runtime/node.py): used by the T-MPC controller and its planner workers (docs/tmpc.md).
 
 - `Serve`: the node answers requests on `<ns>/<key>` (a queryable; `{name}` in the key is the
-  service's name). The Zenoh callback only queues the query; a thread of its own takes the
+  service's name), each answer on that key too (the access rules let a server answer only
+  there, so the key names the server). The Zenoh callback only queues the query; a thread of its own takes the
   newest request waiting (older ones are dropped unanswered and counted as `superseded`: a
   server that fell behind answers the current request, not a backlog), decodes the request (its type checked: a malformed one is dropped without an answer, counted and logged
   once per reason), calls `node.serve(name, request)` and sends its answer (None: no answer).
@@ -74,14 +75,14 @@ class Asking:
             if self._closed:
                 self.late += 1
             else:
-                self._answers.append((msg, time.monotonic()))
+                self._answers.append((msg, time.monotonic(), str(reply.ok.key_expr)))
 
     def _on_final(self) -> None:
         self.done.set()
 
     def wait(self, timeout_s: float) -> list:
-        """The valid answers [(message, monotonic arrival time)], waiting at most `timeout_s`
-        [s] for the rest; later ones are dropped."""
+        """The valid answers [(message, monotonic arrival time, the key it came on)], waiting at
+        most `timeout_s` [s] for the rest; later ones are dropped."""
         self.done.wait(max(0.0, timeout_s))
         with self._lock:
             self._closed = True
@@ -189,7 +190,8 @@ class Queries:
                       spec.reply_type.__name__, type(answer).__name__)
             return
         try:
-            query.reply(query.key_expr, codec.encode(answer))
+            # on its own key, not the query's: the asker then knows which server answered
+            query.reply(self.key_of(spec), codec.encode(answer))
             self.served[spec.name] += 1
         except zenoh.ZError as exc:
             log.warning("%s: answer on %s not sent: %s", self.name, spec.name, exc)

@@ -223,7 +223,12 @@ class RemotePool:
         worker counted as answered, late or dropped."""
         out = []
         answered = set()
-        for msg, arrived in answers:
+        for msg, arrived, key in answers:
+            if key.rsplit("/", 1)[-1] != msg.worker or msg.worker not in self.stats:
+                # the key is the answering worker's own (under the access rules it can answer
+                # only there): an answer in another's name, or from a worker not configured
+                self._drop(key.rsplit("/", 1)[-1], f"an answer naming worker {msg.worker!r} on {key!r}")
+                continue
             if msg.controller != self.controller or msg.tick != tick:
                 self.stale += 1     # never used for another update than its own
                 self._drop(msg.worker, "an answer for another update")

@@ -359,10 +359,11 @@ def test_secure_placements_are_the_plain_ones_over_tls():
 
 
 # --- T-MPC's planner workers ------------------------------------------------------------------
-def _answers_to_a_tmpc_problem(certs: str, answerers: dict[str, str]) -> set[bytes]:
-    """Each answerer (identity -> the worker name whose key it serves) declares a queryable
-    there and answers with its identity; the MPCC then asks `tmpc/solve/*` three times. The
-    answers that reach the MPCC under the access rules."""
+def _answers_to_a_tmpc_problem(certs: str, answerers: dict) -> set[bytes]:
+    """Each answerer (identity -> the worker name whose key it serves, or (that name, the
+    worker name whose key it answers on)) declares a queryable there and answers with its
+    identity; the MPCC then asks `tmpc/solve/*` three times. The answers that reach the MPCC
+    under the access rules."""
     ns = unique_ns("acl-tmpc")
     listen = f"tls/127.0.0.1:{free_ports(1)[0]}"
     got: set[bytes] = set()
@@ -370,13 +371,15 @@ def _answers_to_a_tmpc_problem(certs: str, answerers: dict[str, str]) -> set[byt
                                      namespace=ns)) as asker:
         sessions, queryables = [], []
         try:
-            for ident, name in answerers.items():
+            for ident, names in answerers.items():
+                name, on = (names, names) if isinstance(names, str) else names
                 s = open_session(SessionOptions(connect=(listen,), identity=Identity(certs, ident),
                                                 namespace=ns))
                 sessions.append(s)
                 key = keys.key(ns, f"{keys.TMPC_SOLVE}/{name}")
+                reply_key = keys.key(ns, f"{keys.TMPC_SOLVE}/{on}")
                 queryables.append(s.declare_queryable(
-                    key, lambda q, key=key, ident=ident: q.reply(key, ident.encode())))
+                    key, lambda q, k=reply_key, ident=ident: q.reply(k, ident.encode())))
                 wait_until(lambda s=s: list(s.info.links()), 5, message=f"{ident} linked")
             time.sleep(1.0)     # every declaration has reached the MPCC (or been dropped there)
             for _ in range(3):
@@ -399,4 +402,13 @@ def test_only_a_worker_answers_a_tmpc_problem_and_only_on_its_own_key(certs):
                                              "guidance": "mpcc_worker_b",
                                              "mpcc_worker_b": "mpcc_worker_robot",
                                              "observer": "observer"})
+    assert got == {b"mpcc_worker_a"}, got
+
+
+def test_a_worker_answers_only_on_its_own_key(certs):
+    """A worker answering through its own queryable but on another worker's key (to answer in
+    that one's name: the MPCC takes the key as the answerer's, services/mpcc/tmpc_remote.py) is
+    dropped where its answer arrives; the worker answering on its own key is answered."""
+    got = _answers_to_a_tmpc_problem(certs, {"mpcc_worker_a": "mpcc_worker_a",
+                                             "mpcc_worker_b": ("mpcc_worker_b", "mpcc_worker_robot")})
     assert got == {b"mpcc_worker_a"}, got

@@ -38,7 +38,7 @@ class _Asking:
         self.answers = answers
 
     def wait(self, _timeout_s):
-        return [(a, 0.0) for a in self.answers]
+        return [(a, 0.0, f"gmpcc/tmpc/solve/{a.worker}") for a in self.answers]
 
 
 def test_answers_checked_and_only_this_updates_used():
@@ -148,6 +148,31 @@ def test_a_workers_nice_lowers_its_threads_priority_and_bad_values_are_refused()
     for bad in (-1, 20, 2.5, True, "10"):
         with pytest.raises(ConfigError, match="nice"):
             build_worker(planners=[1], nice=bad)
+
+
+def test_an_answer_in_another_workers_name_or_from_an_unknown_worker_is_dropped():
+    """A worker answers on its own key (common/runtime/queries.py; the access rules allow it
+    nowhere else): an answer whose name is not its key's, or from a worker the controller was
+    not given, is dropped and counted, never used."""
+    config = load_config(planner="tmpc", tmpc={"remote_workers": ["w1", "w2"],
+                                               "local_planners": [4]})
+    pool = RemotePool(config, WorldConfig(), 5, 4)
+    pb = TickProblem(RobotState(0.0, 0.0, 0.0, 0.0, 1.5), None, ROAD, None, {}, 0.0)
+
+    def ask(msg, _timeout_s):
+        p = codec.decode(codec.encode(msg))
+        answers = _Asking([])
+        answers.wait = lambda _t: [
+            (plans_message([_outcome(1)], p, "w1", N), 0.0, "gmpcc/tmpc/solve/w2"),  # w2 as w1
+            (plans_message([_outcome(2)], p, "w3", N), 0.0, "gmpcc/tmpc/solve/w3"),  # unknown
+            (plans_message([_outcome(3)], p, "w1", N), 0.0, "gmpcc/tmpc/solve/w1")]  # good
+        return answers
+
+    pool.attach(ask)
+    assert [o.planner for o in pool.solve(pb)] == [3, 4]
+    d = pool.diagnostics()
+    assert d["answers_malformed"] == 2 and d["worker_answered"] == {"w1": 1, "w2": 0}
+    assert d["worker_dropped"] == {"w1": 0, "w2": 1}
 
 
 def test_problem_message_carries_the_assignment():
