@@ -22,7 +22,7 @@ Snapshot: {"services": {NAME: {"alive", "host", "pid", "target_hz", "rate_hz",
           and with T-MPC planner workers "tmpc_workers": {NAME: {"alive", "planners", "solve_ms":
           {"p50", "max"} (its own solves over its last window), "late_self" (solves it finished
           after the deadline), "superseded" (problems it skipped for a newer one), "controller",
-          "answered", "late", "dropped" (the controller's counts: answers used, missed
+          "answered", "late", "dropped" (the controller's counts: answers in time, missed
           deadlines, malformed or stale answers), "wait_ms": {"p50", "max"} (the round trip of
           its answers, sent to arrived)}}; the table shows a line per worker.
 
@@ -135,7 +135,7 @@ class MonitorState:
 
     def _tmpc_workers(self, services: dict) -> dict:
         """T-MPC planner workers (docs/tmpc.md): each one's own solve time (its diagnostics) and
-        what its controller (the MPCC) saw of it: answers used, late, dropped, the wait."""
+        what its controller (the MPCC) saw of it: answers in time, late, dropped, the wait."""
         out: dict = {}
         for name, d in self.diag.items():
             extra = d.extra or {}

@@ -204,7 +204,7 @@ def test_remote_workers_refused_naming_the_field():
 
 def test_monitor_shows_each_workers_timing():
     """`gmpcc monitor` merges a worker's own diagnostics (its solve times) with its controller's
-    view of it (answers used, late, dropped, the wait) into one line per worker."""
+    view of it (answers in time, late, dropped, the wait) into one line per worker."""
     from cli.monitor import MonitorState, render_table
     from common.messages import ServiceDiagnostics
 
