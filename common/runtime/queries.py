@@ -3,10 +3,12 @@ common/runtime/node.py): used by the T-MPC controller and its planner workers (d
 
 - `Serve`: the node answers requests on `<ns>/<key>` (a queryable; `{name}` in the key is the
   service's name), each answer on that key too (the access rules let a server answer only
-  there, so the key names the server). The Zenoh callback only queues the query; a thread of its own takes the
-  newest request waiting (older ones are dropped unanswered and counted as `superseded`: a
-  server that fell behind answers the current request, not a backlog), decodes the request (its type checked: a malformed one is dropped without an answer, counted and logged
-  once per reason), calls `node.serve(name, request)` and sends its answer (None: no answer).
+  there, so the key names the server). The Zenoh callback only queues the query; a thread of
+  its own takes the newest request waiting (older ones are dropped unanswered and counted as
+  `superseded`: a server that fell behind answers the current request, not a backlog), decodes
+  the request (its type checked: a malformed one is dropped without an answer, counted and
+  logged once per reason), calls `node.serve(name, request)` and sends its answer (None: no
+  answer).
 - `Ask`: the node sends one request to every queryable on `<ns>/<key>` (a key expression such as
   'tmpc/solve/*') with a deadline; `ctx.ask(name, msg, timeout_s)` returns an `Asking` at once
   and `Asking.wait(timeout_s)` collects the answers that came: it returns as soon as every

@@ -6,10 +6,11 @@ common/runtime/queries.py), solves the controller's own planners (`tmpc.local_pl
 meanwhile, then takes the workers' answers (`TmpcPlans`) that came by `tmpc.remote_deadline_s`
 after sending. With `tmpc.command_when_decided` the controller's planner 0 solves first, and
 when its plan decides the selection the update returns at once: the problem goes to the workers
-and the other own planners solve after the command (`finish`), docs/tmpc.md. An answer is used only for the update it was computed for (its `controller` and
-`tick` are the update's); a late one is dropped by the transport, a malformed one (bad planner
-index, a feasible plan that is not finite, lists that disagree) is dropped, counted and logged
-once. A worker that does not answer in time has its planners count as not solved in that
+and the other own planners solve after the command (`finish`), docs/tmpc.md. A worker answers
+on its own key; an answer is used only for the update it was computed for (its `controller`
+and `tick` are the update's) and when its `worker` is its key's name; a late one is dropped by
+the transport, a malformed one (bad planner index, a feasible plan that is not finite, lists
+that disagree) is dropped, counted and logged once. A worker that does not answer in time has its planners count as not solved in that
 update (the others decide) and is asked again in the next one; with every worker lost the
 controller's own planners decide alone (Guidance-MPCC with planner 0, LMPCC with the unguided
 one). No transport here: the node hands in `ask(msg, timeout_s) -> Asking`.
@@ -29,6 +30,9 @@ from common.stats import summary
 from services.mpcc.tmpc import FEASIBLE, PlannerBank, PlannerOutcome, TickProblem
 
 log = logging.getLogger("gmpcc.mpcc")
+# queries of early updates kept until they end; a query ends by its deadline, so more than this
+# would mean Zenoh never ended one: the oldest is then counted as it stands
+MAX_OPEN = 64
 
 
 def problem_message(pb: TickProblem, controller: str, tick: int, deadline_s: float,
@@ -214,7 +218,7 @@ class RemotePool:
     def _settle(self) -> None:
         """The workers' answers to the updates that returned early, once each query has ended
         (every worker answered, or its deadline passed): counted as in an update that waited."""
-        while self._open and self._open[0][0].done.is_set():
+        while self._open and (self._open[0][0].done.is_set() or len(self._open) > MAX_OPEN):
             asking, sent_mono, tick = self._open.pop(0)
             self._account(asking.wait(0.0), sent_mono, tick, None)
 
@@ -224,10 +228,11 @@ class RemotePool:
         out = []
         answered = set()
         for msg, arrived, key in answers:
-            if key.rsplit("/", 1)[-1] != msg.worker or msg.worker not in self.stats:
+            sender = key.rsplit("/", 1)[-1]
+            if sender != msg.worker or msg.worker not in self.stats:
                 # the key is the answering worker's own (under the access rules it can answer
                 # only there): an answer in another's name, or from a worker not configured
-                self._drop(key.rsplit("/", 1)[-1], f"an answer naming worker {msg.worker!r} on {key!r}")
+                self._drop(sender, f"an answer naming worker {msg.worker!r} on {key!r}")
                 continue
             if msg.controller != self.controller or msg.tick != tick:
                 self.stale += 1     # never used for another update than its own
@@ -262,8 +267,8 @@ class RemotePool:
     def diagnostics(self) -> dict:
         """Per worker (by name): answers in time (used, or not needed in an update the
         guidance's choice decided first), late, dropped, and the round trip p50/max [ms] of its
-        answers (the last 200); `decided_early`: the updates sent before the workers answered, and
-        `queries_open` those of them whose query has not ended yet."""
+        answers (the last 200); `decided_early`: the updates whose command went out before the
+        workers were asked, and `queries_open` those of them whose query has not ended yet."""
         self._settle()
         out = {"worker_answered": {}, "worker_late": {}, "worker_dropped": {},
                "worker_wait_ms_p50": {}, "worker_wait_ms_max": {},
