@@ -32,7 +32,7 @@ from services.mpcc.tmpc import FEASIBLE, PlannerBank, PlannerOutcome, TickProble
 log = logging.getLogger("gmpcc.mpcc")
 # queries of early updates kept until they end; a query ends by its deadline, so more than this
 # would mean Zenoh never ended one: the oldest is then counted as it stands
-MAX_OPEN = 64
+MAX_OPEN = 8
 
 
 def problem_message(pb: TickProblem, controller: str, tick: int, deadline_s: float,
@@ -187,9 +187,18 @@ class RemotePool:
         return sorted(out, key=lambda o: o.planner)
 
     def _send(self, pb: TickProblem):
-        """The update's problem to every worker: an `Asking`, None without workers."""
+        """The update's problem to every worker: an `Asking`, None without workers. One problem
+        in flight at a time: the query of an earlier update that returned early is let end
+        first (at most until its deadline), so that a worker never finds a newer problem waiting
+        behind the one it solves and skips it (a worker answers the newest): every worker solves
+        every update, as when the controller waits. On the service's own schedule that query has
+        ended by then (the ticks are further apart than the deadline); a lockstep run that steps
+        faster than real time waits here."""
         if self._ask is None or not self.workers:
             return None
+        for asking, sent_mono, _tick in self._open:
+            asking.done.wait(max(0.0, self.deadline_s - (time.monotonic() - sent_mono)))
+        self._settle()
         msg = problem_message(pb, self.controller, self.tick, self.deadline_s,
                               self.config.tmpc.guided_planners)
         try:

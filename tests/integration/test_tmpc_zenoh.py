@@ -57,9 +57,10 @@ class _Run:
         monkeypatch.setattr(BusContext, "ask", lambda _ctx, name, msg, t: queries.ask(name, msg, t),
                             raising=False)
         self.tick_s: list[float] = []
+        self.finish_s: list[float] = []     # of each tick, the work after its command
         self.outcomes: list[set] = []
         tick, pool = self.node.tick, self.node.core.pool
-        solve = pool.solve
+        solve, finish = pool.solve, pool.finish
 
         def timed_tick(ctx):
             if on_tick is not None:
@@ -71,10 +72,22 @@ class _Run:
         def kept_solve(pb, decided=None):
             out = solve(pb, decided)
             self.outcomes.append({o.planner for o in out})
+            self.finish_s.append(0.0)
             return out
+
+        def timed_finish():
+            t0 = time.perf_counter()
+            finish()
+            if self.finish_s:
+                self.finish_s[-1] += time.perf_counter() - t0
 
         self.node.tick = timed_tick
         pool.solve = kept_solve
+        pool.finish = timed_finish
+
+    def command_s(self) -> np.ndarray:
+        """Of each tick, the time until its command was out (the tick less the work after it)."""
+        return np.array(self.tick_s) - np.array(self.finish_s)
 
     def commands_every_tick(self) -> None:
         c = self.node.counts
@@ -110,7 +123,7 @@ def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(
         tmp_path, monkeypatch, controller_ep, when_decided):
     """Waiting for the answers (command_when_decided false) an update ends at the deadline;
     by default, the guidance's choice being clear on this road, the command goes out before."""
-    delay_s, deadline_s = 1.0, 0.3
+    delay_s, deadline_s = 1.0, 0.15
     group = _workers(tmp_path, {"w_slow": ([1], SLOW, {"delay_s": delay_s}),
                                 "w_fast": ([2, 3], None, {})}, controller_ep)
     with group, _client(group, controller_ep) as client:
@@ -157,7 +170,9 @@ def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(
     assert diag["answers_stale"] == 0 and diag["answers_malformed"] == 0
     print(f"LATE-WORKER when_decided={when_decided}: {n} updates, {diag['decided_early']} "
           f"decided early, tick p50 {np.median(run.tick_s) * 1e3:.1f} ms, max "
-          f"{max(run.tick_s) * 1e3:.1f} ms, w_fast answered {diag['worker_answered']['w_fast']}")
+          f"{max(run.tick_s) * 1e3:.1f} ms, command p50 {np.median(run.command_s()) * 1e3:.1f} "
+          f"ms, max {max(run.command_s()) * 1e3:.1f} ms, w_fast answered "
+          f"{diag['worker_answered']['w_fast']}")
     if not when_decided:
         # each update waited for the slow worker up to the deadline, then went on
         assert diag["decided_early"] == 0 and np.median(run.tick_s) >= deadline_s
@@ -165,10 +180,11 @@ def test_a_late_worker_is_dropped_every_update_without_blocking_the_controller(
         assert diag["worker_answered"]["w_fast"] >= 0.8 * n, diag
     else:
         # the command of every update went out once planner 0's plan was clear: none waited
-        # for the deadline (the controller's other planner solved after it, in the same tick)
-        assert diag["decided_early"] == n and max(run.tick_s) < deadline_s
+        # for the deadline (the work after it, the other planner and the next problem sent
+        # once the last one's query has ended, did: this run steps faster than real time)
+        assert diag["decided_early"] == n and max(run.command_s()) < 0.5 * deadline_s
         assert all(used == {0} for used in run.outcomes)
-        assert diag["worker_answered"]["w_fast"] >= 0.5 * n, diag
+        assert diag["worker_answered"]["w_fast"] == n, diag
 
 
 def test_a_killed_worker_does_not_stop_the_controller(tmp_path, monkeypatch, controller_ep):
