@@ -24,7 +24,10 @@ def test_demo_tmpc_on_zenoh_workers_matches_lockstep(tmp_path):
     assert mpcc["ask_tmpc"]["sent"] == planned > 100
     for w in WORKERS:
         assert mpcc["worker_answered"][w] >= 0.8 * planned, mpcc
-        assert mpcc["worker_answered"][w] + mpcc["worker_late"][w] == planned
+        # every update counted once its query ended: answered or late (the last ones'
+        # queries, sent after their commands, may still be open at the last diagnostics)
+        assert (mpcc["worker_answered"][w] + mpcc["worker_late"][w]
+                == planned - mpcc["queries_open"]), mpcc
         assert doc["services"][w]["extra"]["answered"] > 0
     assert mpcc["answers_malformed"] == 0 and mpcc["answers_stale"] == 0
     # after the demo, so the lockstep's CPU does not disturb the real-time run
