@@ -91,7 +91,7 @@ class TmpcConfig:
     # soon as the plan of the guidance's choice (the controller's own planner 0) is clear, since
     # no other plan can be selected then; the controller's other planners solve after it and the
     # workers' answers are counted when their query ends. false: each update waits for every
-    # answer up to the deadline (then a fast-stepping lockstep run keeps the workers in step)
+    # answer up to the deadline before its command
     command_when_decided: bool = True
 
     def planner_count(self) -> int:

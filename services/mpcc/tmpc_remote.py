@@ -30,9 +30,6 @@ from common.stats import summary
 from services.mpcc.tmpc import FEASIBLE, PlannerBank, PlannerOutcome, TickProblem
 
 log = logging.getLogger("gmpcc.mpcc")
-# queries of early updates kept until they end; a query ends by its deadline, so more than this
-# would mean Zenoh never ended one: the oldest is then counted as it stands
-MAX_OPEN = 8
 
 
 def problem_message(pb: TickProblem, controller: str, tick: int, deadline_s: float,
@@ -171,13 +168,13 @@ class RemotePool:
                 self.last_ms = {"send": 0.0, "local": (time.perf_counter() - t0) * 1e3, "wait": 0.0}
                 return out
         t1 = time.perf_counter()
-        sent_mono = time.monotonic()
-        asking = self._send(pb)
+        asking, sent_mono = self._send(pb)
         t2 = time.perf_counter()
         out.extend(o for o in (self.local.solve_one(pb, i) for i in rest) if o is not None)
         t3 = time.perf_counter()
         if asking is not None:
-            out.extend(self._account(asking.wait(self.deadline_s - (t3 - t1)), sent_mono, self.tick,
+            left_s = self.deadline_s - (time.monotonic() - sent_mono)
+            out.extend(self._account(asking.wait(left_s), sent_mono, self.tick,
                                      {o.planner for o in out}))
         else:
             self._lost_now = len(self.workers)
@@ -186,8 +183,9 @@ class RemotePool:
                         "wait": (t4 - t3) * 1e3}
         return sorted(out, key=lambda o: o.planner)
 
-    def _send(self, pb: TickProblem):
-        """The update's problem to every worker: an `Asking`, None without workers. One problem
+    def _send(self, pb: TickProblem) -> tuple:
+        """The update's problem to every worker: (its `Asking`, the monotonic time it was sent),
+        (None, that time) without workers or when asking failed. One problem
         in flight at a time: the query of an earlier update that returned early is let end
         first (at most until its deadline), so that a worker never finds a newer problem waiting
         behind the one it solves and skips it (a worker answers the newest): every worker solves
@@ -195,17 +193,18 @@ class RemotePool:
         ended by then (the ticks are further apart than the deadline); a lockstep run that steps
         faster than real time waits here."""
         if self._ask is None or not self.workers:
-            return None
+            return None, time.monotonic()
         for asking, sent_mono, _tick in self._open:
             asking.done.wait(max(0.0, self.deadline_s - (time.monotonic() - sent_mono)))
-        self._settle()
+        self._settle(waited=True)
         msg = problem_message(pb, self.controller, self.tick, self.deadline_s,
                               self.config.tmpc.guided_planners)
+        sent_mono = time.monotonic()   # after the wait: the deadline and round trip count from here
         try:
-            return self._ask(msg, self.deadline_s)
+            return self._ask(msg, self.deadline_s), sent_mono
         except Exception as exc:  # noqa: BLE001 - the controller decides without workers
             self._drop("-", f"ask failed: {type(exc).__name__}: {exc}")
-            return None
+            return None, sent_mono
 
     def finish(self) -> None:
         """After an update that returned early (its command is out): its problem to the workers,
@@ -215,8 +214,7 @@ class RemotePool:
             return
         pb, rest = self._rest
         self._rest = None
-        sent_mono = time.monotonic()
-        asking = self._send(pb)
+        asking, sent_mono = self._send(pb)
         if asking is not None:
             self._open.append((asking, sent_mono, self.tick))
         else:
@@ -224,10 +222,12 @@ class RemotePool:
         for i in rest:
             self.local.solve_one(pb, i)
 
-    def _settle(self) -> None:
+    def _settle(self, waited: bool = False) -> None:
         """The workers' answers to the updates that returned early, once each query has ended
-        (every worker answered, or its deadline passed): counted as in an update that waited."""
-        while self._open and (self._open[0][0].done.is_set() or len(self._open) > MAX_OPEN):
+        (every worker answered, or its deadline passed): counted as in an update that waited.
+        `waited`: every open query has been waited for up to its deadline, so each is counted as
+        it stands (Zenoh ends a query at its deadline; one it never ended is not kept)."""
+        while self._open and (waited or self._open[0][0].done.is_set()):
             asking, sent_mono, tick = self._open.pop(0)
             self._account(asking.wait(0.0), sent_mono, tick, None)
 
@@ -253,10 +253,9 @@ class RemotePool:
                 self._drop(msg.worker, str(exc))
                 continue
             answered.add(msg.worker)
-            st = self.stats.get(msg.worker)
-            if st is not None:
-                st.answered += 1
-                st.wait_ms.append((arrived - sent_mono) * 1e3)   # its round trip
+            st = self.stats[msg.worker]
+            st.answered += 1
+            st.wait_ms.append((arrived - sent_mono) * 1e3)   # its round trip
             if have is not None:
                 for o in got:
                     if o.planner not in have:       # the first answer for a planner counts
