@@ -1,6 +1,6 @@
 """`gmpcc bench`: lockstep benchmark runs by default; `gmpcc bench transport`, `gmpcc bench solver`,
-`gmpcc bench codec` and `gmpcc bench safety` are micro-benchmarks. Each kind lives in its own
-module."""
+`gmpcc bench codec` and `gmpcc bench safety` are micro-benchmarks; `gmpcc bench compare` checks two
+lockstep bench JSONs seed by seed. Each kind lives in its own module."""
 from __future__ import annotations
 
 import importlib
@@ -13,6 +13,7 @@ KINDS = {
     "guidance": "cli.bench_guidance",     # guidance planner stage timings
     "latency": "cli.bench_latency",       # detection -> command, four processes
     "safety": "cli.bench_safety",         # the robot bridge's safety layer per tick
+    "compare": "cli.bench_compare",       # two lockstep bench JSONs, seed by seed
 }
 LOCKSTEP = "cli.bench_lockstep"           # --scenarios/--methods/--runs ...
 

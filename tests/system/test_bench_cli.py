@@ -86,6 +86,25 @@ def test_bench_two_runs_two_jobs_json_and_table(tmp_path):
         strip1 = [{k: v for k, v in r.items() if k != "compute_ms_mean"}
                   for r in doc1["results"][sc]["straight"]["run_records"]]
         assert strip == strip1
+    # which `gmpcc bench compare` finds too; a run altered in one field is named, seed and field
+    same = _gmpcc("bench", "compare", str(tmp_path / "s.json"), str(tmp_path / "r.json"))
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert "random-4 straight: 0 of 2 seeds differ" in same.stdout
+    assert "0 of 4 runs differ" in same.stdout
+    altered = json.loads((tmp_path / "s.json").read_text())
+    altered["results"]["headon-2"]["straight"]["run_records"][1]["duration_s"] = 99.0
+    (tmp_path / "t.json").write_text(json.dumps(altered))
+    differ = _gmpcc("bench", "compare", str(tmp_path / "t.json"), str(tmp_path / "r.json"))
+    assert differ.returncode == 1, differ.stdout + differ.stderr
+    assert "headon-2 straight: 1 of 2 seeds differ" in differ.stdout
+    was = doc["results"]["headon-2"]["straight"]["run_records"][1]["duration_s"]
+    assert f"seed 1: duration_s {was!r} -> 99.0" in differ.stdout
+    only = _gmpcc("bench", "compare", str(tmp_path / "t.json"), str(tmp_path / "r.json"),
+                  "--scenarios", "random-4")
+    assert only.returncode == 0 and "headon-2" not in only.stdout, only.stdout
+    none = _gmpcc("bench", "compare", str(tmp_path / "t.json"), str(tmp_path / "r.json"),
+                  "--methods", "lmpcc")
+    assert none.returncode == 2 and "share no run" in none.stdout, none.stdout
     # and the results plot: what it draws is the document's runs
     png = tmp_path / "r.png"
     out2 = _gmpcc("plot", str(tmp_path / "r.json"), "--out", str(png), probe=True)

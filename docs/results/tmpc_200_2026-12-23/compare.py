@@ -6,23 +6,18 @@ the bench's `safe_runs` (sim/metrics.py), a success without a severe collision a
 touching a static obstacle. "Faster / slower": seeds where tmpc's task took at least 0.005 s
 less / more (both succeeded), with the two-sided sign test's p over those seeds: a p well above
 0.05 says the two medians are not told apart by these runs."""
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.stats import binomtest
 
+from cli.bench_compare import records
 from sim.metrics import SEVERE_INTRUSION_M, SUCCESS
 
 RESULTS = Path(__file__).resolve().parent.parent
 BASELINES = ("table2_guidance_2026-12-23.json", "corridor_4_8_12_guidance_2026-12-23.json",
              "corridor24_guidance_2026-12-23.json")
-
-
-def records(path: Path, method: str) -> dict:
-    return {sc: {r["seed"]: r for r in ms[method]["run_records"]}
-            for sc, ms in json.loads(path.read_text())["results"].items() if method in ms}
 
 
 def safe(r: dict) -> bool:
