@@ -69,8 +69,11 @@ class StateTimeObstacles:
         self._step_velocity = np.diff(pos, axis=1) / self.dt_s
         # constant-velocity predictions (the Kalman predictor's and the oracle's) need no gather:
         # o(t) = o_0 + v t, exactly what the grid interpolation gives for them
+        # (np.allclose's test with atol 1e-9 and its rtol 1e-5, written out: allclose costs more
+        # than the rest of this constructor; the two differ only for infinite velocities)
         v0 = self._step_velocity[:, :1, :]
-        self._cv_velocity = v0[:, 0, :] if np.allclose(self._step_velocity, v0, atol=1e-9) else None
+        cv = np.all(np.abs(self._step_velocity - v0) <= 1e-9 + 1e-5 * np.abs(v0))
+        self._cv_velocity = v0[:, 0, :] if cv else None
         self._p0 = pos[:, 0, :]
         self._cache: dict = {}
         self.static = tuple(static)
@@ -201,9 +204,16 @@ class StateTimeObstacles:
         b = np.asarray(b, dtype=float).reshape(-1, 3)
         if self.count == 0:
             return np.full((a.shape[0], 0), np.inf)
+        return self._segment_min_distance(a, b, mode, *self._relative_ends(a, b))
+
+    def _relative_ends(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The segments' ends relative to each pedestrian at their times: (n, M, 2) each."""
         o = self.positions_at(np.concatenate([a[:, 2], b[:, 2]]))   # one call for both ends
-        oa, ob = o[:, :a.shape[0]], o[:, a.shape[0]:]             # (n, M, 2) each
-        d_cv = closest_on_relative_motion(a[None, :, :2] - oa, b[None, :, :2] - ob).T  # (M, n)
+        return a[None, :, :2] - o[:, :a.shape[0]], b[None, :, :2] - o[:, a.shape[0]:]
+
+    def _segment_min_distance(self, a: np.ndarray, b: np.ndarray, mode: str, rel_a: np.ndarray,
+                              rel_b: np.ndarray) -> np.ndarray:
+        d_cv = closest_on_relative_motion(rel_a, rel_b).T        # (M, n)
         if mode == "cv":
             return d_cv
         if mode != "piecewise":
@@ -230,11 +240,15 @@ class StateTimeObstacles:
         """(M,) True where the segment a -> b keeps clearance >= R from every pedestrian (and its
         xy-projection the static clearance from every static obstacle)."""
         a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
         free = self.static_segments_free(a, b)
         if self.count == 0:
             return free
         if self.grows:
-            return free & np.all(self.segment_min_distance(a, b, mode) >= self.segment_radius(a, b), axis=1)
+            # the distance and the radius from the same relative ends (computed once)
+            rel = self._relative_ends(a, b)
+            return free & np.all(self._segment_min_distance(a, b, mode, *rel)
+                                 >= self._segment_radius(a, b, *rel), axis=1)
         return free & np.all(self.segment_min_distance(a, b, mode) >= self.radius_m, axis=1)
 
     def segment_radius(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -243,7 +257,9 @@ class StateTimeObstacles:
         not its least margin over the whole segment)."""
         a = np.asarray(a, dtype=float).reshape(-1, 3)
         b = np.asarray(b, dtype=float).reshape(-1, 3)
-        o = self.positions_at(np.concatenate([a[:, 2], b[:, 2]]))
-        oa, ob = o[:, :a.shape[0]], o[:, a.shape[0]:]
-        u = closest_time_on_relative_motion(a[None, :, :2] - oa, b[None, :, :2] - ob).T   # (M, n)
+        return self._segment_radius(a, b, *self._relative_ends(a, b))
+
+    def _segment_radius(self, a: np.ndarray, b: np.ndarray, rel_a: np.ndarray,
+                        rel_b: np.ndarray) -> np.ndarray:
+        u = closest_time_on_relative_motion(rel_a, rel_b).T     # (M, n)
         return self.radius_at(a[:, 2:3] + (b[:, 2:3] - a[:, 2:3]) * u)
