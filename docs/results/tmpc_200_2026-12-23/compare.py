@@ -1,7 +1,8 @@
 """tmpc against Guidance-MPCC, seed by seed, from bench JSONs (docs/tmpc.md, "2026-12-23").
 
-usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/compare.py TMPC_JSON...
-The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": as
+usage: PYTHONPATH=. python3 docs/results/tmpc_200_2026-12-23/compare.py [--method M] JSON...
+M (default tmpc) is the method of JSON's records compared (e.g. `--method guidance` for
+Guidance-MPCC under another configuration). The Guidance-MPCC records are the 200-run baselines of 2026-12-23 in docs/results/. "Safe": as
 the bench's `safe_runs` (sim/metrics.py), a success without a severe collision and without
 touching a static obstacle. "Faster / slower": seeds where tmpc's task took at least 0.005 s
 less / more (both succeeded), with the two-sided sign test's p over those seeds: a p well above
@@ -32,15 +33,19 @@ def summary(runs: dict, seeds: list) -> tuple:
             float(np.median(durations)), min(runs[k]["min_clearance_m"] for k in seeds))
 
 
+args = sys.argv[1:]
+method = "tmpc"
+if args[:1] == ["--method"]:
+    method, args = args[1], args[2:]
 base = {}
 for name in BASELINES:
     base.update(records(RESULTS / name, "guidance"))
-print("| scenario (file) | runs | Guidance-MPCC safe / collision runs / median [s] | tmpc safe / collision "
+print(f"| scenario (file) | runs | Guidance-MPCC safe / collision runs / median [s] | {method} safe / collision "
       "runs / median [s] | paired duration difference, median / mean [s] | faster / slower "
-      "seeds (sign test p) | worst clearance G / T [m] | tmpc at least as safe, no longer |")
+      f"seeds (sign test p) | worst clearance G / T [m] | {method} at least as safe, no longer |")
 print("|---|---|---|---|---|---|---|---|")
-for path in sys.argv[1:]:
-    for sc, tmpc in records(Path(path), "tmpc").items():
+for path in args:
+    for sc, tmpc in records(Path(path), method).items():
         g = base[sc]
         seeds = sorted(set(tmpc) & set(g))
         gs, ts = summary(g, seeds), summary(tmpc, seeds)
