@@ -38,9 +38,8 @@ def records(path: str | Path, method: str | None = None) -> dict:
     return {sc: per[method] for sc, per in out.items() if method in per}
 
 
-def differences(new: dict, base: dict) -> tuple[list[str], dict]:
-    """Fields compared and {seed: {field: (base, new)}} of the seeds both run records have."""
-    seeds = sorted(set(new) & set(base))
+def differences(new: dict, base: dict, seeds: list) -> dict:
+    """{seed: {field: (base, new)}} of `seeds` (in both run records), over the fields both have."""
     fields = sorted({f for k in seeds for f in new[k]} & {f for k in seeds for f in base[k]}
                     - set(NOT_COMPARED))
     differ = {}
@@ -48,7 +47,7 @@ def differences(new: dict, base: dict) -> tuple[list[str], dict]:
         d = {f: (base[k].get(f), new[k].get(f)) for f in fields if base[k].get(f) != new[k].get(f)}
         if d:
             differ[k] = d
-    return fields, differ
+    return differ
 
 
 def _names(text: str) -> set[str]:
@@ -69,10 +68,10 @@ def run(args, kind: str) -> int:
         for m in sorted(set(new[sc]) & set(base[sc])):
             if want_m and m not in want_m:
                 continue
-            fields, differ = differences(new[sc][m], base[sc][m])
-            seeds = set(new[sc][m]) & set(base[sc][m])
+            seeds = sorted(set(new[sc][m]) & set(base[sc][m]))
             if not seeds:
                 continue
+            differ = differences(new[sc][m], base[sc][m], seeds)
             compared += len(seeds)
             differing += len(differ)
             print(f"{sc} {m}: {len(differ)} of {len(seeds)} seeds differ")

@@ -112,8 +112,8 @@ def test_the_hijack_holds_the_plain_launch(procs, tmp_path):
     r = attack(observer, observer, run.placement.namespace, duration_s=ATTACK_S)
     print(f"\nhijack against deploy/local.yaml: {r}")
     # the rogue's share of the samples ends when the robot reaches the road's edge and the safety
-    # layer slows it, so it depends on the run's timing (24 and 43 of 160 seen): the lateral
-    # excursion below is what shows the rogue drove
+    # layer slows it, so it depends on the run's timing: the lateral excursion below is what
+    # shows the rogue drove
     assert r["hijacked"] >= 0.1 * r["samples"], r
     assert r["lateral_max_m"] >= 2.0, r                  # driven off the MPCC's line ...
     assert r["lateral_max_m"] + WorldConfig().robot.radius_m <= 0.5 * WorldConfig().road_width_m, r
